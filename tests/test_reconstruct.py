@@ -99,11 +99,12 @@ def test_outliers_are_edited_and_reported(nom, clean):
 
 def test_malfunction_is_flagged(nom):
     """Section 6.5: with large initial guidance uncertainties a component at
-    10 x its sigma is flagged and named, and no other is."""
+    10 x its sigma is flagged and named, and no other is (on this seed; the
+    false-flag rate of a healthy source at z > 3 is 0.27 %, about 4 % a
+    flight over 16 sources: the Monte Carlo in BENCHMARKS.md measures it)."""
     fl = simulate.simulate(seed=21, nom=nom, case="reconstruction_calibrated", malfunction=(1, 10.0))
     rec = reconstruct.reconstruct(fl, "malfunction_search")
-    assert 1 in rec.flagged_sources()
-    assert len(rec.flagged_sources()) <= 2
+    assert rec.flagged_sources() == [1]
 
 
 def test_flight_file_round_trip(tmp_path, nom):
@@ -162,7 +163,7 @@ def test_reconstruction_with_neglected_biases_is_a_consider_fit(nom, clean):
     from pfep_graph.model.cases import get_case
 
     fl, full = clean
-    base = get_case("reconstruction")
+    base = get_case("reconstruction_report")
     loc = tuple(c for c in base.tracking if c % 100 in (7, 8, 9))
     case = replace(base, name="reconstruction_loc_neglected", tracking_neglected=loc)
     rec = reconstruct.reconstruct(fl, case, edit_sigma=None)    # the neglected errors stay in the data
@@ -190,7 +191,7 @@ def test_reconstruction_uses_the_case_model(nom, clean):
     from pfep_graph.errors import InputError
 
     fl, _ = clean
-    base = get_case("reconstruction")
+    base = get_case("reconstruction_report")
     clocks = tuple(100 * s + 10 for s in (1, 2, 3))
     case = replace(base, name="with_clocks_and_p0", tracking=base.tracking + clocks,
                    initial_position_sigma_m=5.0, initial_velocity_sigma_m_s=0.05)
@@ -216,7 +217,7 @@ def test_editing_stops_with_a_warning_not_a_false_divergence(clean):
     from pfep_graph.model.cases import get_case
 
     fl, _ = clean
-    base = get_case("reconstruction")
+    base = get_case("reconstruction_report")
     loc = tuple(c for c in base.tracking if c % 100 in (7, 8, 9))
     rec = reconstruct.reconstruct(fl, replace(base, name="loc_neglected", tracking_neglected=loc))
     assert rec.converged and rec.edited

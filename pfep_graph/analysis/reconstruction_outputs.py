@@ -118,9 +118,49 @@ def _estimates_markdown(rec, screen, truth) -> str:
     return "\n".join(lines) + "\n"
 
 
+def model_adequacy(rec) -> dict:
+    """The ``model_adequacy`` entry of reconstruction.json (docs/schemas.md)."""
+    a = rec.adequacy
+    keep = ("station", "observable", "test", "statistic", "p_value", "suggest", "suggest_code",
+            "chi2_reduction")
+    return {"p_value": a["p_value"], "false_alarm_rate": a["false_alarm_rate"], "tests": a["tests"],
+            "per_test_level": a["per_test_level"], "correction": a["correction"], "chi2": a["chi2"],
+            "dof": a["dof"], "whitening": "residual / radar sigma of each used measurement",
+            "flags": [{k: f.get(k) for k in keep} for f in a["flags"]]}
+
+
+def estimated_parameters(rec) -> list:
+    """Every parameter of the model with why it is there (reconstruction.json ``parameters``)."""
+    out = []
+    for i, p in enumerate(rec.params):
+        out.append({"id": int(p.id), "kind": p.kind, "name": p.name, "unit": p.unit,
+                    "estimated": not p.neglected, "reason": rec.reasons[i] if rec.reasons else "",
+                    "estimate": float(rec.estimate[i]), "sigma": float(rec.sigma[i]),
+                    "prior_sigma": float(p.sigma)})
+    return out
+
+
+def model_line(rec) -> str:
+    """One sentence: what the model estimates (the console and the report)."""
+    est = [p for p in rec.params if not p.neglected]
+    ng = sum(1 for p in est if p.kind == "guidance")
+    st = sorted({p.station for p in est if p.kind == "tracking"})
+    src = ("from the flight's data" if rec.case.tracking_model == "data"
+           else f"from case {rec.case.name!r}'s list")
+    return (f"estimated {len(est)} parameters: {ng} platform error sources and {len(est) - ng} tracking "
+            f"parameters of {len(st)} stations ({src}); {len(rec.left_out)} held at zero "
+            f"(no prior sigma); {len(rec.separability.get('groups', []))} inseparable group(s)")
+
+
 def _summary(rec, truth, figs) -> dict:
     summary = {"case": rec.case.name, "iterations": rec.iterations, "converged": rec.converged,
                "chi2": rec.chi2, "dof": rec.dof, "chi2_per_dof": rec.chi2 / max(rec.dof, 1),
+               "chi2_measurements": rec.chi2_measurements, "chi2_prior": rec.chi2_prior,
+               "model": model_line(rec), "tracking_model": rec.case.tracking_model,
+               "parameters": estimated_parameters(rec), "held_at_zero": list(rec.left_out),
+               "separability": {k: rec.separability.get(k, []) for k in
+                                ("unobservable", "groups", "weakly_separable", "strong_correlations")},
+               "model_adequacy": model_adequacy(rec),
                "edited": len(rec.edited), "flagged_sources": rec.flagged_sources(),
                "warnings": list(rec.warnings),
                "rmsp_end_m": float(np.sqrt(np.trace(rec.p_x[-1][:3, :3]))),

@@ -159,7 +159,8 @@ def _radar_rows(nom, case: Case, opts: SimulationOptions, rng, stations, x_true,
         for kind in RADAR_KINDS:
             et = KINDS[kind][0]
             y = observe(kind, ts[kk], x_true[kk], site, nom.frame, loc_err_m=loc_true[num],
-                        bias=bias_true.get((num, et), 0.0), jacobians=False).y
+                        bias=bias_true.get((num, et), 0.0), clock_s=bias_true.get((num, 10)),
+                        jacobians=False).y
             sig = random_sigma(st, kind) * conv * case.tracking_sigma_factor * case.random_sigma_factor
             y = y + rng.normal(0.0, sig, y.size)
             if kind == "azimuth":

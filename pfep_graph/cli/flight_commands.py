@@ -91,16 +91,23 @@ def add_reconstruct(subs):
     rc.add_argument("--edit-sigma", type=float, default=5.0,
                     help="edit (and report) residuals beyond this many sigmas (default 5; 0 = no editing)")
     rc.add_argument("--epoch0", default=None, help="UTC of liftoff for the OEM (default: the flight's)")
+    rc.add_argument("--false-alarm-rate", type=float, default=0.01, metavar="ALPHA",
+                    help="family-wise false-alarm rate of the model-adequacy tests (default 0.01)")
+    rc.add_argument("--strict", action="store_true",
+                    help="exit 1 when a model-adequacy test fails (default: a warning)")
 
 
 def cmd_reconstruct(args, progress):
     from ..analysis.reconstruction_outputs import reconstruction_outputs
     from ..data import flight
-    from ..estimation import reconstruct
+    from ..estimation import adequacy, reconstruct
     from ..model.cases import get_case
 
     if not (np.isfinite(args.edit_sigma) and args.edit_sigma >= 0):
         raise InputError(f"--edit-sigma {args.edit_sigma:g}: give a number of sigmas >= 0 (0: no editing)")
+    if not (np.isfinite(args.false_alarm_rate) and 0 < args.false_alarm_rate < 1):
+        raise InputError(f"--false-alarm-rate {args.false_alarm_rate:g}: give a probability in (0, 1), "
+                         "e.g. 0.01")
     epoch0_arg(args.epoch0)
     out_folder(args.out)
     fl = flight.read_file(args.flight)
@@ -110,7 +117,7 @@ def cmd_reconstruct(args, progress):
     case = get_case(args.case, args.case_file)
     rec = reconstruct.reconstruct(fl, case, robust=args.robust,
                                   edit_sigma=args.edit_sigma if args.edit_sigma > 0 else None,
-                                  progress=progress)
+                                  progress=progress, false_alarm_rate=args.false_alarm_rate)
     s = reconstruction_outputs(rec, args.out, args.epoch0)
     msg = (f"converged in {s['iterations']} iterations; chi2/dof {s['chi2_per_dof']:.3f}; "
            f"RMSP {s['rmsp_end_m']:.1f} m at the end; {s['edited']} residuals edited; flagged: "
@@ -119,8 +126,18 @@ def cmd_reconstruct(args, progress):
         msg += (f"; against the truth: position {s['position_error_end_m']:.1f} m, velocity "
                 f"{s['velocity_error_end_m_s']:.3f} m/s, NEES {s['nees_state_end']:.2f}")
     print(msg + f"; results in {args.out}")
+    ma = s["model_adequacy"]
+    print(f"{s['model']}; model adequacy: p = {ma['p_value']:.3g} (chi2 {ma['chi2']:.1f} on {ma['dof']} dof), "
+          f"{len(ma['flags'])} of {ma['tests']} tests failed at a family-wise false-alarm rate of "
+          f"{ma['false_alarm_rate']:g}")
     for w in s["warnings"]:
         print(f"pfep-graph reconstruct: warning: {w}", file=sys.stderr)
+    for f in rec.adequacy["flags"]:
+        print(f"pfep-graph reconstruct: warning: {adequacy.describe(f)}", file=sys.stderr)
+    if args.strict and ma["flags"]:
+        print(f"pfep-graph reconstruct: {len(ma['flags'])} model-adequacy test(s) failed (--strict): the "
+              f"model does not fit the data; see {args.out}/report.html", file=sys.stderr)
+        return EXIT_ESTIMATION
     return EXIT_OK
 
 

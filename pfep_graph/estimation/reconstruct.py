@@ -30,7 +30,7 @@ convergence details, and the malfunction screen of Section 6.5.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -38,16 +38,12 @@ from ..data.flight import ON_GRID_TOLERANCE_S, Flight
 from ..data.report_tables import station_by_number
 from ..errors import ConvergenceError, InputError
 from ..model.cases import Case, get_case
-from ..model.parameters import (
-    coefficient_scale,
-    guidance_prior_sigmas,
-    initial_state_covariance,
-    process_noise_psd,
-    tracking_params,
-)
+from ..model.data_model import estimation_model, observed_channels, tracking_from_data
+from ..model.parameters import coefficient_scale, initial_state_covariance, process_noise_psd, tracking_params
 from ..physics.dynamics import integrate_telemetry, propagate_spans
 from ..physics.observables import ANGLE_KINDS, KINDS, Site, observe, wrap_angle
-from . import graph
+from . import adequacy, graph
+from .discretisation import piecewise_constant_floor
 from .g_sensitive_scale import resolve_g_scale
 from .linear_system import MAX_G, LinearSystem, fill_bias_columns
 
@@ -72,14 +68,20 @@ class Reconstruction:
     sigma: np.ndarray              # (n_params,) posterior sigma, SI
     p_params: np.ndarray           # (n_params, n_params) SI
     residuals: dict
-    chi2: float
-    dof: int
+    chi2: float                    # cost at the solution: radar residuals + prior pseudo-observations
+    dof: int                       # measurements used + prior pseudo-observations - estimated parameters
     iterations: int
     converged: bool
     history: list = field(default_factory=list)
     edited: list = field(default_factory=list)
     warnings: list = field(default_factory=list)   # sentences for the user (e.g. editing stopped)
     timings: dict = field(default_factory=dict)
+    reasons: tuple = ()            # why each parameter is in the model, aligned with params
+    left_out: list = field(default_factory=list)   # parameters the data call for, held at zero
+    chi2_measurements: float = 0.0
+    chi2_prior: float = 0.0
+    separability: dict = field(default_factory=dict)
+    adequacy: dict = field(default_factory=dict)   # model-adequacy tests (estimation/adequacy.py)
 
     @property
     def guidance(self):
@@ -122,12 +124,6 @@ def _epochs(flight: Flight, grid_s: float = 1.0):
     return ep, k
 
 
-def _params(case: Case, flight: Flight):
-    g = guidance_prior_sigmas(case)
-    t = [p for p in tracking_params(case) if p.station in flight.stations]
-    return tuple(g) + tuple(t)
-
-
 @dataclass(frozen=True)
 class _Fit:
     """What stays fixed while Gauss-Newton iterates on one flight."""
@@ -147,6 +143,8 @@ class _Fit:
     trk_index: dict          # tracking code -> index among the tracking parameters
     x0: np.ndarray           # the state at liftoff (known)
     groups: object = None    # _RadarGroups: measurements per (station, observable), rotations
+    reasons: tuple = ()      # why each parameter is in the model
+    left_out: tuple = ()     # parameters the data call for, held at zero (no prior sigma)
 
 
 @dataclass
@@ -167,9 +165,12 @@ class _FitState:
     warnings: list = field(default_factory=list)
 
 
-def _setup(flight: Flight, case: Case, grid_s: float) -> _Fit:
-    """Parameters, priors, epochs and per-measurement bookkeeping of a reconstruction."""
-    params = _params(case, flight)
+def _setup(flight: Flight, case: Case, grid_s: float, extra=()) -> _Fit:
+    """Parameters, priors, epochs and per-measurement bookkeeping of a
+    reconstruction (``extra``: tracking parameters appended to the model, for
+    the adequacy tests' candidates)."""
+    params, reasons, left_out = estimation_model(case, flight)
+    params = params + tuple(extra)
     ng = sum(1 for p in params if p.kind == "guidance")
     programs = tuple(p.id for p in params[:ng])
     sig = np.array([p.sigma for p in params])
@@ -191,7 +192,7 @@ def _setup(flight: Flight, case: Case, grid_s: float) -> _Fit:
     return _Fit(flight=flight, case=case, params=params, ng=ng, programs=programs, sig=sig, coef=coef,
                 p0_x=initial_state_covariance(case), psd=process_noise_psd(case), ep=ep,
                 obs_epoch=obs_epoch, own_code=own_code, trk_index=trk_index, x0=x0,
-                groups=_RadarGroups(flight, flight.frame))
+                groups=_RadarGroups(flight, flight.frame), reasons=reasons, left_out=tuple(left_out))
 
 
 def _linearise(fit: _Fit, x, b):
@@ -252,11 +253,11 @@ def _iterate(fit: _Fit, st: _FitState, robust, round_: int, max_iter: int, tol: 
         # the cost at the point the residuals were evaluated (before this step)
         sel = np.nonzero(st.used)[0]
         cost = float(np.sum((norm[sel] ** 2) * st.weight[sel]) + prior_cost)
-        step = max(np.abs(dx[:, :3]).max(), 1e3 * np.abs(dx[:, 3:]).max(), np.abs(db).max())
+        step = max(np.abs(dx[:, :3]).max(), 1e3 * np.abs(dx[:, 3:]).max(), np.abs(db).max(initial=0.0))
         st.history.append({"iteration": st.iters, "cost": cost, "max_step": float(step),
                            "max_step_position_m": float(np.abs(dx[:, :3]).max()),
                            "max_step_velocity_m_s": float(np.abs(dx[:, 3:]).max()),
-                           "max_step_bias_sigma": float(np.abs(db).max())})
+                           "max_step_bias_sigma": float(np.abs(db).max(initial=0.0))})
         if progress is not None:
             progress.info(f"reconstruct: iteration {st.iters}, cost {cost:.6g}, largest step {step:.3g}")
         if step < tol or (it > 0 and step < 1e-3 and abs(st.history[-2]["cost"] - cost) < 1e-10 * cost):
@@ -289,31 +290,118 @@ def _edit(fit: _Fit, st: _FitState, robust, round_: int, edit_sigma) -> bool:
     return True
 
 
+def degrees_of_freedom(fit: _Fit, n_used: int) -> int:
+    """Degrees of freedom of the fit's chi-square (docs/schemas.md, "reconstruction"):
+    measurements used + prior pseudo-observations - estimated unknowns.
+
+    Each estimated parameter has a prior (one pseudo-observation and one
+    unknown); the state at liftoff is an unknown with six pseudo-observations
+    when its prior is not zero (known: neither); noisy dynamics add six
+    pseudo-observations and six unknowns per interval (exact dynamics:
+    neither). Neglected parameters are held at zero: no unknown and no
+    pseudo-observation. So the count is the number of radar measurements
+    used, written out so that a model with unknowns without priors would
+    subtract them."""
+    n_est = sum(1 for p in fit.params if not p.neglected)
+    pseudo, unknowns = n_est, n_est
+    if np.any(np.diag(fit.p0_x) > 0):
+        pseudo, unknowns = pseudo + 6, unknowns + 6
+    if fit.psd > 0:
+        n_int = int(fit.ep.size - 1)
+        pseudo, unknowns = pseudo + 6 * n_int, unknowns + 6 * n_int
+    return int(n_used + pseudo - unknowns)
+
+
 def _result(fit: _Fit, st: _FitState, t_start: float) -> Reconstruction:
-    """Covariances from the final elimination, residuals, chi-square."""
+    """Covariances from the final elimination, residuals, chi-square,
+    separability of the estimated parameters."""
+    from .separability import diagnose_solution
+
     flight = fit.flight
     tel = flight.telemetry
     sm = graph.recover_covariances(st.bn, st.ls, st.layout)
     sol = graph.GraphSolution(st.ls, st.layout, sm)
     p_par = sol.joint_bias_covariance()
-    p_x = sm.p_x + quantisation_covariance(tel.t_s[fit.ep], float(np.median(tel.h_s)), flight.quantum_m_s)
+    t_ep = tel.t_s[fit.ep]
+    p_x = (sm.p_x + quantisation_covariance(t_ep, float(np.median(tel.h_s)), flight.quantum_m_s)
+           + piecewise_constant_floor(tel.t_s, tel.dv_pi_m_s, fit.ep))
     r_fin = _radar_model(flight, st.x, st.b, fit.ng, fit.sig, fit.trk_index, fit.obs_epoch, flight.frame,
                          jacobians=False, groups=fit.groups)
     norm = r_fin / flight.radar_sigma
     res = {"t_s": flight.radar_t_s, "station": flight.radar_station, "kind": flight.radar_kind,
            "residual": r_fin, "normalized": norm, "used": st.used, "weight": st.weight}
-    chi2 = float(np.sum(norm[st.used] ** 2))
-    dof = int(st.used.sum() - len(fit.params))
-    return Reconstruction(flight=flight, case=fit.case, ls=st.ls, t_s=tel.t_s[fit.ep], x_li=st.x, p_x=p_x,
+    chi2_meas = float(np.sum(norm[st.used] ** 2))
+    chi2_prior = float(np.sum(st.b ** 2))          # neglected parameters stay at 0
+    sep = diagnose_solution(sol, "all") if any(not p.neglected for p in fit.params) else {}
+    return Reconstruction(flight=flight, case=fit.case, ls=st.ls, t_s=t_ep, x_li=st.x, p_x=p_x,
                           params=fit.params, estimate=st.b * fit.sig, sigma=np.sqrt(np.diag(p_par)),
-                          p_params=p_par, residuals=res, chi2=chi2, dof=dof, iterations=st.iters,
+                          p_params=p_par, residuals=res, chi2=chi2_meas + chi2_prior,
+                          dof=degrees_of_freedom(fit, int(st.used.sum())), iterations=st.iters,
                           converged=st.converged, history=st.history, edited=st.edited,
-                          warnings=st.warnings, timings={"total_s": time.perf_counter() - t_start})
+                          warnings=st.warnings, timings={"total_s": time.perf_counter() - t_start},
+                          reasons=fit.reasons, left_out=list(fit.left_out), chi2_measurements=chi2_meas,
+                          chi2_prior=chi2_prior, separability=sep)
+
+
+def candidate_reductions(fit: _Fit, st: _FitState, stations) -> tuple:
+    """Chi-square reduction of adding each candidate parameter alone (score
+    test at the solution): the tracking parameters of ``stations`` that the
+    data call for (a bias per observable, location, clock, with a prior
+    sigma) and the model lacks.
+
+    One Gauss-Newton step of the model with every candidate appended, from
+    the solution with the candidates at zero, gives the information Lambda
+    over z = (x_0 if free, estimated biases) and the gradient g = Lambda dz.
+    With theta the model's own unknowns, candidate c alone lowers chi-square
+    by (g_c - L_ct L_tt^-1 g_t)^2 / (L_cc - L_ct L_tt^-1 L_tc) (prior
+    sigma units: L_cc includes its prior). Returns (reductions: code ->
+    reduction, the candidates' Params)."""
+    from scipy.linalg import solve_triangular
+
+    have = {p.id for p in fit.params if p.kind == "tracking"}
+    codes, _, _ = tracking_from_data(fit.case, observed_channels(fit.flight))
+    codes = tuple(c for c in codes if c not in have and c // 100 in set(stations))
+    if not codes:
+        return {}, ()
+    cands = tuple(tracking_params(replace(fit.case, tracking=codes, tracking_neglected=(),
+                                          tracking_model="case")))
+    params = fit.params + cands
+    aug = replace(fit, params=params, sig=np.array([p.sigma for p in params]),
+                  trk_index={p.id: i - fit.ng for i, p in enumerate(params) if p.kind == "tracking"})
+    b = np.concatenate([st.b, np.zeros(len(cands))])
+    lin = _linearise(aug, st.x, b)
+    _, _, _, layout, bn = _solve_step(aug, st.x, b, lin, st.used, np.ones(fit.flight.n_obs))
+    if not isinstance(bn, graph.ChainElimination):
+        return {}, cands
+    r = bn.r_zz
+    off = r.shape[0] - bn.cs.n_be
+    lam = r.T @ r
+    g = lam @ solve_triangular(r, bn.d_z)
+    ci = np.array([off + layout.b_index[len(fit.params) + j] for j in range(len(cands))])
+    ti = np.setdiff1d(np.arange(r.shape[0]), ci)
+    a = np.linalg.solve(lam[np.ix_(ti, ti)], lam[np.ix_(ti, ci)])           # (n_t, n_c)
+    info = np.diag(lam[np.ix_(ci, ci)]) - np.sum(lam[np.ix_(ci, ti)] * a.T, axis=1)
+    u = g[ci] - a.T @ g[ti]
+    return {p.id: float(u[j] ** 2 / info[j]) for j, p in enumerate(cands)}, cands
+
+
+def _assess(fit: _Fit, st: _FitState, rec: Reconstruction, alpha: float) -> dict:
+    """The model-adequacy tests of a reconstruction, each flag with its suggestion."""
+    r = rec.residuals
+    chans = adequacy.channels(r["t_s"], r["station"], r["kind"], r["normalized"], r["used"])
+    res = adequacy.run_tests(rec.chi2, rec.dof, chans, alpha)
+    if res["flags"]:
+        flagged = {f["station"] for f in res["flags"]}
+        stations = set(fit.flight.stations) if None in flagged else flagged
+        red, cands = candidate_reductions(fit, st, sorted(stations))
+        adequacy.suggest(res, red, {p.id: p.name for p in cands}, {p.id: p.station for p in cands})
+    return res
 
 
 def reconstruct(flight: Flight, case: str | Case = "reconstruction", robust: str | None = None,
                 edit_sigma: float | None = EDIT_SIGMA, max_iter: int = 12, tol: float = 1e-3,
-                grid_s: float = 1.0, progress=None) -> Reconstruction:
+                grid_s: float = 1.0, progress=None,
+                false_alarm_rate: float = adequacy.FALSE_ALARM_RATE) -> Reconstruction:
     """Reconstruct a flight: best-estimate trajectory, error sources and
     tracking biases with their covariances (see the module docstring).
 
@@ -330,6 +418,9 @@ def reconstruct(flight: Flight, case: str | Case = "reconstruction", robust: str
     tol : float
         Convergence: largest step below tol in mm-scaled units (1e-3: 1 mm,
         1 um/s, 1e-3 prior sigma), negligible against the posterior sigmas.
+    false_alarm_rate : float
+        Family-wise false-alarm rate of the model-adequacy tests
+        (:mod:`.adequacy`); the result's ``adequacy`` holds them.
     """
     t_start = time.perf_counter()
     case = get_case(case) if isinstance(case, str) else case
@@ -352,7 +443,10 @@ def reconstruct(flight: Flight, case: str | Case = "reconstruction", robust: str
     if not st.converged:
         raise ConvergenceError(f"Gauss-Newton did not converge in {st.iters} iterations (last step "
                                f"{st.history[-1]['max_step']:.3g}); check the data (outliers: --robust)")
-    return _result(fit, st, t_start)
+    rec = _result(fit, st, t_start)
+    rec.adequacy = _assess(fit, st, rec, false_alarm_rate)
+    rec.timings["total_s"] = time.perf_counter() - t_start
+    return rec
 
 
 def quantisation_covariance(t_s, h_s: float, quantum_m_s: float) -> np.ndarray:

@@ -11,6 +11,10 @@ define more in a TOML file (schema below; unknown keys are errors)::
     guidance = [1, 2, 3]             # program numbers in the model
     guidance_neglected = []          # subset handled with the neglect option
     tracking = [101, 104]            # Appendix A codes in the model, or "all"
+    tracking_model = "case"          # "case": the tracking list; "data": from the flight's data
+                                     # (reconstruct: every bias, location and clock of every
+                                     # station the flight holds; docs/design.md, "The estimation
+                                     # model from the data"); a file that sets tracking gets "case"
     tracking_neglected = []          # subset neglected, or "measurement" / "location"
     drop_guidance = [2, 3, 6]        # remove from the base case's list
     guidance_sigma_factor = 1.0      # multiplies every guidance prior sigma
@@ -68,6 +72,7 @@ CALIBRATED_MISALIGNMENTS = (2, 3, 6)
 # 10 m/s initial uncertainty ("a large initial uncertainty", Section 6.1).
 TRACKING_ONLY_PSD_M2_S3 = 1.0
 TRACKING_ONLY_P0 = (1000.0, 10.0)
+TRACKING_MODELS = ("case", "data")
 
 
 @dataclass(frozen=True)
@@ -80,6 +85,7 @@ class Case:
     guidance_neglected: tuple = ()
     tracking: tuple = ()
     tracking_neglected: tuple = ()
+    tracking_model: str = "case"
     guidance_sigma_factor: float = 1.0
     tracking_sigma_factor: float = 1.0
     random_sigma_factor: float = 1.0
@@ -141,6 +147,7 @@ def validate(c: Case) -> None:
     for code in c.tracking_neglected:
         if code not in c.tracking:
             raise CaseError(f"{where}: tracking_neglected {code} is not in tracking")
+    _validate_tracking_model(where, c)
     for name in ("guidance_sigma_factor", "tracking_sigma_factor", "random_sigma_factor", "rate_hz"):
         v = getattr(c, name)
         if not _is_real(v) or not v > 0:
@@ -191,6 +198,17 @@ def validate(c: Case) -> None:
     if not c.telemetry and c.guidance:
         raise CaseError(f"{where}: a tracking-only case (telemetry = false) has no platform "
                         "error sources; set guidance = []")
+
+
+def _validate_tracking_model(where: str, c: Case) -> None:
+    if c.tracking_model not in TRACKING_MODELS:
+        raise CaseError(f"{where}: tracking_model = {c.tracking_model!r}; use 'case' (the tracking "
+                        "list) or 'data' (every bias, location and clock of every station in the "
+                        "flight's data)")
+    if c.tracking_model == "data" and c.tracking_neglected:
+        raise CaseError(f"{where}: tracking_model = 'data' estimates every tracking parameter the "
+                        "data hold; tracking_neglected must be empty (use tracking_model = 'case' "
+                        "to neglect some)")
 
 
 def _nominal_lists():
@@ -287,9 +305,15 @@ def _reconstruction_cases(g20, g17, t34) -> list:
     g19 = tuple(p for p in g20 if p != 15)
     g16 = tuple(p for p in g17 if p != 15)
     return [
-        Case("reconstruction", "Reconstruction from data: the nominal model (Z threshold absorbed "
-             "into the Z bias), physical g-sensitive coefficients", guidance=g19, tracking=t34,
+        Case("reconstruction", "Reconstruction from data: the estimation model from the flight's "
+             "data (for every station it holds, a bias of each observable the station reports, its "
+             "location and its clock), the nominal platform model (Z threshold absorbed into the Z "
+             "bias), physical g-sensitive coefficients", guidance=g19,
+             tracking=data_model_codes(ALL_STATIONS, DEFAULT_KINDS), tracking_model="data",
              g_sensitive_scale=1.0),
+        Case("reconstruction_report", "Reconstruction with the report's pruned 34-bias tracking "
+             "model (Appendix A), the nominal platform model (Z threshold absorbed into the Z bias), "
+             "physical g-sensitive coefficients", guidance=g19, tracking=t34, g_sensitive_scale=1.0),
         Case("reconstruction_calibrated", "Reconstruction: misalignments 2, 3, 6 calibrated, physical "
              "coefficients (the truth model of the malfunction study)", guidance=g16, tracking=t34,
              g_sensitive_scale=1.0),
@@ -297,6 +321,28 @@ def _reconstruction_cases(g20, g17, t34) -> list:
              "calibrated, guidance priors x 10, physical coefficients", guidance=g16, tracking=t34,
              guidance_sigma_factor=10.0, g_sensitive_scale=1.0),
     ]
+
+
+def data_model_codes(stations, observables) -> tuple:
+    """The tracking codes of the estimation model from the data, for stations
+    reporting the given observables: each observable's measurement bias, the
+    station's location (north, east, up) and its clock, where Table 5-2 gives
+    a nonzero prior sigma (the clock's is 1 ms, docs/design.md, "Clock bias").
+    ``reconstruct`` derives the same from the stations and observables a
+    flight actually holds (:mod:`.data_model`); without a flight (simulation,
+    covariance analysis) this is the model."""
+    by_number = {s.number: s for s in load_stations()}
+    out = []
+    for st in stations:
+        types = sorted({KINDS[k][0] for k in observables} | {7, 8, 9, 10})
+        for et in types:
+            try:
+                sig = by_number[st].bias_sigma(et)
+            except KeyError:
+                continue
+            if sig > 0.0:
+                out.append(100 * st + et)
+    return tuple(out)
 
 
 def _named() -> dict:
@@ -467,6 +513,8 @@ def _case_from_table(path: Path, name: str, tab: dict, base: Case) -> Case:
             raise CaseError(f"{where}: {k} = {v!r} has the wrong type; expected "
                             f"{expected.__name__}")
         kw[k] = v
+    if "tracking" in tab and "tracking_model" not in tab:
+        kw["tracking_model"] = "case"       # an explicit tracking list is the model
     if drop:
         gl = kw.get("guidance", base.guidance)
         kw["guidance"] = tuple(p for p in gl if p not in drop)

@@ -165,6 +165,39 @@ def run_report(summary: dict, out_dir) -> Path:
     return pg.write(Path(out_dir) / "report.html")
 
 
+def _adequacy_section(pg: Page, summary: dict) -> None:
+    """Model adequacy: the whole-fit test and the flags (estimation/adequacy.py)."""
+    a = summary.get("model_adequacy")
+    if not a:
+        return
+    pg.h2("Model adequacy", "model_adequacy")
+    pg.p(f"Whole fit: chi-square {fmt(a['chi2'])} on {a['dof']} degrees of freedom, p = {fmt(a['p_value'])}. "
+         f"{a['tests']} tests (the whole fit; per station and observable the mean residual and the lag-1 "
+         f"autocorrelation) at a family-wise false-alarm rate of {fmt(a['false_alarm_rate'])} "
+         f"({a['correction']}: {fmt(a['per_test_level'])} per test). Residuals are whitened by each "
+         "measurement's radar sigma.", "note")
+    if a["flags"]:
+        pg.p(f"{len(a['flags'])} test(s) failed: the model does not fit these data.", "warn")
+        pg.table([{k: f.get(k) for k in ("station", "observable", "test", "statistic", "p_value", "suggest")}
+                  for f in a["flags"]])
+    else:
+        pg.p("Every test passes.")
+
+
+def _model_section(pg: Page, summary: dict) -> None:
+    """The estimation model: every parameter and why it is there; separability."""
+    pg.h2("Estimation model", "model")
+    pg.p(summary.get("model", ""))
+    pg.table([{k: p[k] for k in ("id", "name", "estimated", "reason")} for p in summary.get("parameters", [])])
+    if summary.get("held_at_zero"):
+        pg.table(summary["held_at_zero"])
+    sep = summary.get("separability", {})
+    pg.p("Combinations the data cannot separate (separability diagnostics, information ratio below "
+         "1e-9; the calibration of one member would separate each):")
+    pg.table([{"sources": ", ".join(g["sources"]), "information ratio": g["information_ratio"],
+               "calibrate one of": ", ".join(g["calibrate_one_of"])} for g in sep.get("groups", [])])
+
+
 def reconstruction_report(rec, summary: dict, stats: list, screen: list, out_dir) -> Path:
     """The page of one reconstruction: convergence, estimates, residuals, edits."""
     pg = Page(f"pfep-graph reconstruction: {rec.flight.attrs.get('description', 'flight')}")
@@ -175,6 +208,8 @@ def reconstruction_report(rec, summary: dict, stats: list, screen: list, out_dir
     pg.table([{"iteration": h["iteration"], "cost": h["cost"], "largest position step (m)": h["max_step_position_m"],
                "largest velocity step (m/s)": h["max_step_velocity_m_s"],
                "largest bias step (prior sigma)": h["max_step_bias_sigma"]} for h in rec.history])
+    _adequacy_section(pg, summary)
+    _model_section(pg, summary)
     pg.h2("Guidance error sources: estimate, sigma and the malfunction screen (Section 6.5)")
     pg.p("z = |estimate| / sqrt(spec sigma^2 + sigma^2): the estimate in units of the spread a healthy "
          "component would show; flagged when z > 3.", "note")
