@@ -66,6 +66,7 @@ class Fit:
     iterations: int
     channels: dict = field(default_factory=dict)   # (station, kind) -> (n, mean normalised residual)
     pc_offset_m: np.ndarray | None = None          # (K+1, 3) pc_offset_m at the epochs
+    flags: list = field(default_factory=list)      # the package's model-adequacy flags
 
     def nees_floor_at(self, t_s: float) -> float:
         """NEES with the piecewise-constant floor diag(pc_offset^2) added to
@@ -125,7 +126,7 @@ def reconstruct_file(path: Path, case: str, case_file: Path, seed: int = -1) -> 
     with h5py.File(path, "r") as f:                  # the telemetry as written, for the floor
         d = pc_offset_m(f["telemetry/t_s"][()], f["telemetry/dv_pi_m_s"][()])
     return Fit(seed, case, rec.t_s, err, rec.p_x, float(rec.chi2), int(rec.dof), int(rec.iterations), ch,
-               d[k])
+               d[k], list(rec.adequacy.get("flags", [])))
 
 
 def fly_and_fit(seed: int, cases, workdir: Path, case_file: Path,
@@ -167,6 +168,7 @@ def aggregate(fits: list, early_t_s=(1.0, 5.0, 10.0, 30.0)) -> dict:
             "p_value_max": float(pv.max()), "p_value_min": float(pv.min()),
             "fraction_p_below_1e-3": float(np.mean(pv < 1e-3)),
             "fraction_channel_flagged_4sigma": float(np.mean([bool(f.flagged_channels()) for f in fits])),
+            "fraction_flagged_by_the_package": float(np.mean([bool(f.flags) for f in fits])),
             "early_nees": early,
             "dof_mean": float(np.mean([f.dof for f in fits])), "per_channel": per_channel}
 

@@ -230,7 +230,7 @@ def test_vectorised_linearisation_equals_public_factors(nom, small, neglect):
 # ---------------------------------------------------------------------------
 # The agreement README ("The two estimators") claims for each named case, sigmas relative and
 # correlations absolute. Measured (gtsam 4.3.0, OpenBLAS, chain elimination): at most 1.5e-13 on
-# the 13 cases held to 1e-12; 3.7e-13 - 3.2e-12 on the five held to 1e-11; the two cases with data
+# the 14 cases held to 1e-12 (reconstruction_report added by issue 10); 3.7e-13 - 3.2e-12 on the five held to 1e-11; the two cases with data
 # 1000 times more precise than the report's lose more to round-off (random_only with random
 # errors x 0.1 / 0.01 / 0.001 / 0.0001: 1.7e-13 / 5.8e-12 / 4.6e-10 / 3.4e-8 in correlations):
 # tracking_1000x_better 1.3e-10 (sigmas) and 2.8e-10 (correlations), random_only

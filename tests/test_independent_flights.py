@@ -286,23 +286,24 @@ def _max_errors(fit):
     return (float(np.linalg.norm(fit.err[:, :3], axis=1).max()), float(np.linalg.norm(fit.err[:, 3:], axis=1).max()))
 
 
-@pytest.mark.parametrize("case", ["reconstruction", ic.ONE_BIAS])
-def test_clean_flight_reconstructed_within_centimetres(clean_flight, case_file, case):
-    # measured today: default case 2.2 cm / 0.29 mm/s; state + one bias 3.3 cm / 0.014 mm/s.
-    # The floor is the piecewise-constant treatment of the telemetry (next tests): 3.4 cm at
-    # first-stage burnout, h^2/12 times the change of acceleration since liftoff.
+@pytest.mark.parametrize("case, limit_m", [("reconstruction", 10 * CM), (ic.ONE_BIAS, 5 * CM)])
+def test_clean_flight_reconstructed_within_centimetres(clean_flight, case_file, case, limit_m):
+    # measured: the default case (every bias, location and clock of the nine stations, 79
+    # parameters) 8.05 cm at the end of the flight, 0.2 % of its 52 m sigma there (the pruned
+    # 34-bias model: 2.2 cm at 138 s; 8.07 cm without the clocks: not the clocks); state + one
+    # bias 3.3 cm / 0.014 mm/s. The model error is the piecewise-constant treatment of the
+    # telemetry (next tests): 3.4 cm at first-stage burnout, h^2/12 times the change of
+    # acceleration since liftoff, which the 60 tracking parameters partly absorb on noise-free data.
     fit = ic.reconstruct_file(clean_flight[1], case, case_file)
     pos, vel = _max_errors(fit)
-    assert pos < 5 * CM, f"largest position error {pos:.4f} m"
+    assert pos < limit_m, f"largest position error {pos:.4f} m"
     assert vel < 1e-3, f"largest velocity error {vel:.2e} m/s"
     assert fit.chi2 / fit.dof < 1e-5      # radar models agree: residuals ~1e-3 sigma or less
 
 
-@pytest.mark.xfail(strict=True, raises=ValueError,
-                   reason="reconstruct() with a case of no parameters (guidance = [], tracking = []) raises "
-                          "ValueError 'zero-size array to reduction operation maximum' at the step size "
-                          "(np.abs(db).max() in reconstruct.py)")
 def test_clean_flight_state_only_case(clean_flight, case_file):
+    # was a ValueError ('zero-size array to reduction operation maximum') at the step size of a
+    # case with no parameters; fixed with the estimation model from the data (issue 10 item 1)
     fit = ic.reconstruct_file(clean_flight[1], ic.STATE_ONLY, case_file)
     assert _max_errors(fit)[0] < 5 * CM
 
@@ -353,10 +354,10 @@ def test_every_bias_model_is_consistent(error_fits):
     assert sum(f.p_value < 1e-3 for f in a["fits"]) <= max(1, N_FLIGHTS // 10)
 
 
-@pytest.mark.xfail(strict=True, reason="today's default case is the report's pruned 34-bias model: "
-                   "mean final NEES 181.5 over 20 flights (band 4.58..7.61), RMS final position error 214 m "
-                   "against a stated 32.6 m; issue 10 item 1 makes every station bias the default")
 def test_default_case_is_consistent(error_fits, workdir, case_file):
+    # before issue 10 item 1 the default was the report's pruned 34-bias model: mean final NEES
+    # 181.5 over 20 flights (band 4.58..7.61), RMS final position error 214 m against a stated
+    # 32.6 m. The default now estimates every bias, location and clock of every station.
     a = error_fits.get("reconstruction") or ic.aggregate(
         [ic.reconstruct_file(workdir / f"indep_{s}.h5", "reconstruction", case_file, s)
          for s in range(SEED0, SEED0 + N_FLIGHTS)])
@@ -385,14 +386,24 @@ def test_pruned_model_flagged_by_the_global_chi_square(error_fits):
     assert all(f.p_value < 1e-3 for f in fits), [(f.seed, f.p_value) for f in fits]
 
 
+def test_pruned_model_flagged_by_the_package_tests_in_every_flight(error_fits):
+    # the package's own model-adequacy tests (1 % family-wise false-alarm rate): every flight of
+    # the pruned model is flagged, and each flag names a station and the parameter to add; the
+    # every-bias model is flagged at about the stated rate
+    pruned = error_fits[ic.pruned_case_name()]["fits"]
+    assert all(f.flags for f in pruned), [(f.seed, f.p_value) for f in pruned if not f.flags]
+    assert all(any(g["station"] is not None and g["suggest_code"] for g in f.flags) for f in pruned)
+    full = error_fits[ic.ALL_BIASES]["fits"]
+    assert sum(bool(f.flags) for f in full) <= max(1, N_FLIGHTS // 10), [f.flags for f in full if f.flags]
+
+
 def _cli_reconstruct(flight_path, out, *extra):
     cmd = [sys.executable, "-m", "pfep_graph.cli", "reconstruct", str(flight_path), "--out", str(out), *extra]
     return subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=900)
 
 
-@pytest.mark.xfail(strict=True, raises=KeyError, reason="reconstruction.json has no 'model_adequacy' "
-                   "(issue 10 item 2)")
 def test_pruned_model_flagged_by_the_package(workdir):
+    # reconstruction.json gained 'model_adequacy' (issue 10 item 2); the pruned model is flagged
     s = SEED0
     path = flightgen.write(flightgen.generate(s), workdir / f"indep_cli_{s}.h5", epoch0_utc=EPOCH0_UTC)
     run = _cli_reconstruct(path, workdir / f"rec_{s}", "--case", ic.pruned_case_name())
@@ -400,6 +411,7 @@ def test_pruned_model_flagged_by_the_package(workdir):
     ma = json.loads((workdir / f"rec_{s}" / "reconstruction.json").read_text())["model_adequacy"]
     assert ma["p_value"] < 1e-3 or ma["flags"]
     assert any(f["station"] in range(1, 10) for f in ma["flags"])
+    assert run.returncode == 0 and "model adequacy" in run.stderr        # warnings, exit 0 without --strict
 
 
 @pytest.mark.xfail(strict=True, reason="pfep-graph reconstruct refuses a flight without epoch0_utc "
@@ -423,27 +435,30 @@ def early_fits(workdir, case_file):
     return out
 
 
-@pytest.mark.xfail(strict=True, reason="no piecewise-constant floor in the covariance (issue 10 item 5): "
-                   "on clean-but-noisy flights NEES 2.1e5 at 1 s, 342 at 5 s, 24 at 10 s, 2.2 at 30 s")
 def test_early_flight_nees_is_meaningful(early_fits):
+    # before the piecewise-constant floor (issue 10 item 5), on clean-but-noisy flights: NEES
+    # 2.1e5 at 1 s, 342 at 5 s, 24 at 10 s, 2.2 at 30 s
     for fit in early_fits:
         for t in EARLY_T_S:
             assert fit.nees_at(t) < NEES_EPOCH_LIMIT, (fit.seed, t, fit.nees_at(t))
 
 
-def test_the_derived_piecewise_constant_floor_restores_early_nees(early_fits):
-    # floor diag(((h^2/12)(a(t) - a(0)))^2) on the position, from the telemetry alone (not
-    # tuned): measured NEES ~2 at 1, 5, 10, 30 s (the truth has no platform error, so < 6)
+def test_the_package_covariance_holds_the_derived_piecewise_constant_floor(early_fits):
+    # the floor diag(((h^2/12)(a(t) - a(0)))^2) on the position, derived here from the telemetry
+    # as written (independent_checks.pc_offset_m): the package's position variance holds it at
+    # every early epoch (without it the NEES was 2.1e5 at 1 s: the smoothed covariance of the
+    # first second is ~1e-10 m^2, the telemetry error ~1e-5 m)
     for fit in early_fits:
         for t in EARLY_T_S:
+            k = int(np.argmin(np.abs(fit.t_s - t)))
+            floor = fit.pc_offset_m[k] ** 2
+            assert np.all(np.diag(fit.p_x[k])[:3] >= 0.98 * floor), (t, np.diag(fit.p_x[k])[:3], floor)
             assert fit.nees_floor_at(t) < NEES_EPOCH_LIMIT, (fit.seed, t, fit.nees_floor_at(t))
-        assert fit.nees_at(1.0) > 1e3            # and without it the first second is off by far
 
 
-@pytest.mark.xfail(strict=True, reason="early NEES of the every-bias model on flights with every error "
-                   "class, mean over 20 flights: 2.0e5 at 1 s, 333 at 5 s, 27.8 at 10 s, 7.09 at 30 s "
-                   "(band 4.58..7.61): no piecewise-constant floor (issue 10 item 5)")
 def test_early_nees_of_the_every_bias_model_inside_the_band(error_fits):
+    # before the floor (issue 10 item 5), mean over 20 flights: 2.0e5 at 1 s, 333 at 5 s, 27.8 at
+    # 10 s, 7.09 at 30 s (band 4.58..7.61)
     a = error_fits[ic.ALL_BIASES]
     lo, hi = a["nees_band_95"]
     for t, v in a["early_nees"].items():

@@ -150,6 +150,12 @@ def run_report(summary: dict, out_dir) -> Path:
         pg.h2("5. Reconstruction of a simulated flight", "reconstruction")
         pg.kv(r, ["seed", "iterations", "converged", "chi2_per_dof", "edited", "flagged_sources",
                   "position_error_end_m", "velocity_error_end_m_s", "nees_state_end", "rmsp_end_m", "seconds"])
+        ma = r.get("model_adequacy")
+        if ma:
+            pg.p(f"{r.get('model', '')}. Model adequacy: whole-fit p = {fmt(ma['p_value'])}; "
+                 f"{len(ma['flags'])} of {ma['tests']} tests failed at a family-wise false-alarm rate of "
+                 f"{fmt(ma['false_alarm_rate'])}" + "".join(f"; {f['station']} {f['observable']} "
+                                                           f"{f['test']}: {f['suggest']}" for f in ma["flags"]))
         pg.p("Details: reconstruction/report.html.")
         pg.figures([x.split("/", 1)[1] for x in r.get("files", []) if str(x).endswith(".png")],
                    prefix="reconstruction/")
