@@ -18,8 +18,11 @@ solved graph; ``filter`` the sequential filter (vector updates),
 ``filter_scalar`` its scalar sequence; ``filterpy_kf`` filterpy's
 KalmanFilter with one vector update per epoch on the exported system,
 ``filterpy_kf_rts`` that plus its rts_smoother. ``reconstruct_1hz`` /
-``_10hz``: a simulated flight reconstructed with every bias of every station
-(and clocks) estimated. Monte Carlo: ``pfep-graph montecarlo --runs 100``
+``_10hz``: a simulated flight reconstructed with the default case (the model
+from the data: every bias, location and clock of every station), with its
+model-adequacy tests; ``reconstruct_report_1hz`` / ``_10hz`` the same flight
+with the report's pruned 34-bias model (``reconstruction_report``), whose
+adequacy flags add the candidates' score test. Monte Carlo: ``pfep-graph montecarlo --runs 100``
 with 2 workers, wall clock, idle only.
 
 Jobs are measured in groups, each group in a fresh worker
@@ -59,7 +62,7 @@ GROUPS = {
                 "filter_scalar", "filterpy_kf", "filterpy_kf_rts"),
     "cov_10hz": ("linearize", "graph", "bare_qr", "graph_filtered", "graph_filtered_pass", "filter",
                  "filterpy_kf", "filterpy_kf_rts"),
-    "reconstruct": ("reconstruct_1hz", "reconstruct_10hz"),
+    "reconstruct": ("reconstruct_1hz", "reconstruct_10hz", "reconstruct_report_1hz", "reconstruct_report_10hz"),
 }
 RATIOS = {   # name: (numerator, denominator, acceptance bound or None)
     "graph / bare EliminateQR": ("graph", "bare_qr", 2.0),
@@ -76,18 +79,6 @@ def _case(rate_hz: float):
     from pfep_graph.model.cases import get_case
     case = get_case("nominal")
     return case if rate_hz == 1.0 else replace(case, name=f"nominal_{rate_hz:g}hz", rate_hz=rate_hz)
-
-
-def reconstruction_case_all():
-    """The reconstruction model with every bias of every station present:
-    all Table 5-2 biases (range, angles, location) and a clock error per station."""
-    from dataclasses import replace
-
-    from pfep_graph.model.cases import get_case
-    from pfep_graph.data.report_tables import all_tracking_codes, load_stations
-    codes = all_tracking_codes() + tuple(100 * s.number + 10 for s in load_stations())
-    return replace(get_case("reconstruction"), name="reconstruction_all_biases",
-                   tracking=tuple(sorted(codes)))
 
 
 def kf_inputs(ls):
@@ -181,12 +172,15 @@ def make_jobs(group: str):
                 "state": int(ls.n_state)}
         return {k: jobs[k] for k in GROUPS[group]}, info
     if group == "reconstruct":
-        case = reconstruction_case_all()
         flights = {r: simulate.simulate(seed=1, rate_hz=r) for r in (1.0, 10.0)}
-        jobs = {f"reconstruct_{r:g}hz": (lambda fl=fl: reconstruct.reconstruct(fl, case=case))
-                for r, fl in flights.items()}
-        rec = reconstruct.reconstruct(flights[1.0], case=case)
-        info = {"parameters": len(rec.params), "iterations_1hz": int(rec.iterations),
+        jobs = {}
+        for tag, case in (("", "reconstruction"), ("report_", "reconstruction_report")):
+            jobs.update({f"reconstruct_{tag}{r:g}hz": (lambda fl=fl, case=case: reconstruct.reconstruct(fl, case=case))
+                         for r, fl in flights.items()})
+        rec = reconstruct.reconstruct(flights[1.0], case="reconstruction")
+        rep = reconstruct.reconstruct(flights[1.0], case="reconstruction_report")
+        info = {"parameters": len(rec.params), "parameters_report": len(rep.params),
+                "flags_report_1hz": len(rep.adequacy["flags"]), "iterations_1hz": int(rec.iterations),
                 "measurements_1hz": int(flights[1.0].n_obs), "measurements_10hz": int(flights[10.0].n_obs)}
         return jobs, info
     raise SystemExit(f"unknown group {group!r}")

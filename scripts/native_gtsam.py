@@ -227,9 +227,7 @@ def compare(ng: NativeGraph, lm: dict, rec, epochs) -> dict:
     marg = marginals(ng, vals)
     sx_n, sb_n = ng.sigmas(marg, epochs)
     t_marg = time.perf_counter() - t
-    q = reconstruct.quantisation_covariance(rec.t_s, float(np.median(ng.flight.telemetry.h_s)),
-                                            ng.flight.quantum_m_s)
-    p_rec = rec.p_x - q
+    p_rec = rec.p_x - rec.p_x_added      # the smoothed covariance (without quantisation and floor)
     sx_r = np.sqrt(np.maximum(np.einsum("kii->ki", p_rec[epochs]), 0.0))
     ids = [p.id for p in rec.params]
     sb_r = dict(zip(ids, rec.sigma))

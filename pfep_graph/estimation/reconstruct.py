@@ -20,7 +20,16 @@ sources and tracking biases to estimate, with their priors):
    biases come from the final elimination; the state covariance then adds
    the telemetry quantisation (:func:`quantisation_covariance`): the
    velocity of an epoch carries that sample's rounding error of the
-   accumulated count, independent of everything the estimator sees.
+   accumulated count, independent of everything the estimator sees; and
+   the piecewise-constant telemetry floor (:mod:`.discretisation`), the
+   position error of integrating each interval with its mean acceleration;
+5. the model-adequacy tests (:mod:`.adequacy`): whole-fit chi-square,
+   per station and observable mean and serial correlation, each failed test
+   with the candidate parameter whose addition lowers chi-square most.
+
+The estimation model comes from the case; a ``tracking_model = "data"`` case
+(the default ``reconstruction``) takes its tracking parameters from the
+flight's data (:mod:`pfep_graph.model.data_model`).
 
 Outputs (:class:`Reconstruction`): best-estimate trajectory with its
 covariance, each source's and bias's estimate and sigma, normalised
@@ -82,6 +91,7 @@ class Reconstruction:
     chi2_prior: float = 0.0
     separability: dict = field(default_factory=dict)
     adequacy: dict = field(default_factory=dict)   # model-adequacy tests (estimation/adequacy.py)
+    p_x_added: np.ndarray | None = None            # (K+1, 6, 6) quantisation + piecewise-constant floor in p_x
 
     @property
     def guidance(self):
@@ -323,8 +333,9 @@ def _result(fit: _Fit, st: _FitState, t_start: float) -> Reconstruction:
     sol = graph.GraphSolution(st.ls, st.layout, sm)
     p_par = sol.joint_bias_covariance()
     t_ep = tel.t_s[fit.ep]
-    p_x = (sm.p_x + quantisation_covariance(t_ep, float(np.median(tel.h_s)), flight.quantum_m_s)
-           + piecewise_constant_floor(tel.t_s, tel.dv_pi_m_s, fit.ep))
+    added = (quantisation_covariance(t_ep, float(np.median(tel.h_s)), flight.quantum_m_s)
+             + piecewise_constant_floor(tel.t_s, tel.dv_pi_m_s, fit.ep))
+    p_x = sm.p_x + added
     r_fin = _radar_model(flight, st.x, st.b, fit.ng, fit.sig, fit.trk_index, fit.obs_epoch, flight.frame,
                          jacobians=False, groups=fit.groups)
     norm = r_fin / flight.radar_sigma
@@ -340,7 +351,7 @@ def _result(fit: _Fit, st: _FitState, t_start: float) -> Reconstruction:
                           converged=st.converged, history=st.history, edited=st.edited,
                           warnings=st.warnings, timings={"total_s": time.perf_counter() - t_start},
                           reasons=fit.reasons, left_out=list(fit.left_out), chi2_measurements=chi2_meas,
-                          chi2_prior=chi2_prior, separability=sep)
+                          chi2_prior=chi2_prior, separability=sep, p_x_added=added)
 
 
 def candidate_reductions(fit: _Fit, st: _FitState, stations) -> tuple:

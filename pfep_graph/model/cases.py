@@ -13,8 +13,8 @@ define more in a TOML file (schema below; unknown keys are errors)::
     tracking = [101, 104]            # Appendix A codes in the model, or "all"
     tracking_model = "case"          # "case": the tracking list; "data": from the flight's data
                                      # (reconstruct: every bias, location and clock of every
-                                     # station the flight holds; docs/design.md, "The estimation
-                                     # model from the data"); a file that sets tracking gets "case"
+                                     # station the flight holds); a file that sets tracking gets
+                                     # "case" (docs/design.md, "The estimation model from the data")
     tracking_neglected = []          # subset neglected, or "measurement" / "location"
     drop_guidance = [2, 3, 6]        # remove from the base case's list
     guidance_sigma_factor = 1.0      # multiplies every guidance prior sigma
