@@ -11,7 +11,8 @@ the telemetry-noise Gaussian, one radar factor per measurement, the bias
 priors and the liftoff-state prior; telemetry noise and an uncertain
 liftoff state, so no constrained row), starts from the telemetry-integrated
 trajectory and runs ``gtsam.LevenbergMarquardtOptimizer`` to convergence,
-iteration by iteration (timed). Then ``gtsam.Marginals`` gives the sigmas,
+iteration by iteration (timed). Then GTSAM's sequential QR of the graph
+linearised at the solution gives the sigmas (:func:`marginals`),
 and the same flight and case go through ``pfep_graph.reconstruct`` for the
 comparison: trajectory, bias estimates and sigmas.
 
@@ -142,33 +143,58 @@ class NativeGraph:
             out.update({p.id: float(b[j] * p.sigma) for j, p in enumerate(ps)})
         return out
 
-    def sigmas(self, bayes_tree, epochs) -> tuple:
-        """(state sigmas at ``epochs`` (n, 6), bias sigmas SI by id): the
-        states' from the Bayes tree's ``marginalCovariance``, the biases' from
-        the root clique (the bias blocks, eliminated last) as R^-1 R^-T of
-        its QR factor (the tree's own marginal query of an observed station's
-        block raised "Indeterminant linear system", see :func:`marginals`)."""
-        sx = np.array([np.sqrt(np.diag(bayes_tree.marginalCovariance(X(k)))) for k in epochs])
-        by_key = {}
-        for clique in bayes_tree.roots():             # root cliques have no parents
-            root = clique.conditional()
-            r = root.R()
-            rinv = np.linalg.solve(r, np.eye(r.shape[0]))
-            var = np.einsum("ij,ij->i", rinv, rinv)
-            off = 0
-            for k in root.keys():
-                d = self.values.atVector(k).size
-                by_key[k] = np.sqrt(var[off:off + d])
-                off += d
-        for k in ([U] if self.guid else []) + [S(st) for st in self.blocks]:
-            if k not in by_key:                        # a block of its own (prior only)
-                by_key[k] = np.sqrt(np.diag(bayes_tree.marginalCovariance(k)))
+    def sigmas(self, bayes_net, epochs) -> tuple:
+        """(state sigmas at ``epochs`` (n, 6), bias sigmas SI by id) from the
+        Bayes net of :func:`marginals` (states in time order, then the bias
+        blocks): the covariances recovered backward from its conditionals,
+        x_f = R^-1 (d - S x_p) + R^-1 w with w ~ N(0, I), so that
+        P_ff = R^-1 R^-T + T P_pp T^T and P_fp = T P_pp with T = -R^-1 S, every
+        state's joint with all bias blocks carried to the state before it (a
+        sum of positive terms: no cancellation)."""
+        bkeys = ([U] if self.guid else []) + [S(st) for st in self.blocks]
+        dims = {k: self.values.atVector(k).size for k in bkeys}
+        off, pos = 6, {}
+        for k in bkeys:
+            pos[k] = np.arange(off, off + dims[k])
+            off += dims[k]
+        n = off                                        # [x_k | all bias blocks]
+        joint = np.zeros((n, n))
+        sx = np.zeros((self.ep.size, 6))
+        for i in range(bayes_net.size() - 1, -1, -1):
+            c = bayes_net.at(i)
+            keys = list(c.keys())
+            f = keys[0]
+            if any(p not in pos and p != X(gtsam.Symbol(f).index() + 1) for p in keys[1:]):
+                raise RuntimeError("the Bayes net is not a chain in time order")
+            idx = [np.arange(6) if p not in pos else pos[p] for p in keys[1:]]
+            idx = np.concatenate(idx) if idx else np.zeros(0, dtype=int)
+            rinv = np.linalg.solve(c.R(), np.eye(c.R().shape[0]))
+            t = -rinv @ c.S()
+            if f in pos:                               # a bias block given later bias blocks
+                fi = pos[f]
+                joint[np.ix_(fi, fi)] = rinv @ rinv.T + t @ joint[np.ix_(idx, idx)] @ t.T
+                cross = t @ joint[idx, :]                  # blocks not yet recovered: set later
+                rest = np.setdiff1d(np.arange(6, n), fi)
+                joint[np.ix_(fi, rest)] = cross[:, rest]
+                joint[np.ix_(rest, fi)] = cross[:, rest].T
+                continue
+            # a state x_k given x_k+1 (in the slot [:6] of the joint) and bias blocks
+            new = joint.copy()
+            p_pp = joint[np.ix_(idx, idx)]
+            new[:6, :6] = rinv @ rinv.T + t @ p_pp @ t.T
+            cross = t @ joint[idx, 6:]
+            new[:6, 6:] = cross
+            new[6:, :6] = cross.T
+            joint = new
+            k = gtsam.Symbol(f).index()
+            sx[k] = np.sqrt(np.diag(joint[:6, :6]))
+        by_key = {k: np.sqrt(np.diag(joint[np.ix_(pos[k], pos[k])])) for k in bkeys}
         sb = {}
         if self.guid:
             sb.update({p.id: float(by_key[U][i] * p.sigma) for i, p in enumerate(self.guid)})
         for st, ps in self.blocks.items():
             sb.update({p.id: float(by_key[S(st)][j] * p.sigma) for j, p in enumerate(ps)})
-        return sx, sb
+        return sx[np.asarray(epochs, dtype=int)], sb
 
 
 def solve_lm(ng: NativeGraph, max_iterations: int = 50, rel_tol: float = 1e-10,
@@ -206,21 +232,53 @@ def solve_lm(ng: NativeGraph, max_iterations: int = 50, rel_tol: float = 1e-10,
 
 
 def marginals(ng: NativeGraph, values):
-    """The Bayes tree of the graph linearised at ``values`` (QR; COLAMD with
-    the bias blocks last, in the root clique): ``gtsam.Marginals`` factors
-    the information matrix by Cholesky, which raises "Indeterminant linear
-    system" on this graph (telemetry noise of ~1 mm against radar sigmas of
-    metres), and so did the Bayes tree's marginals of the observed stations'
-    bias blocks with plain COLAMD (their marginal is assembled through
-    Cholesky of a clique's joint)."""
+    """The Bayes net of the graph linearised at ``values``, eliminated by
+    GTSAM's sequential QR in time order (x_0, x_1, ..., then the bias
+    blocks): the conditionals :meth:`NativeGraph.sigmas` recovers every
+    covariance from. Not ``gtsam.Marginals`` (Cholesky of the information
+    matrix, which raises "Indeterminant linear system" on this graph:
+    telemetry noise of ~1 mm against radar sigmas of metres) nor the Bayes
+    tree's ``marginalCovariance`` of a multifrontal QR (it assembles a
+    clique's joint through Cholesky: state sigmas off by up to 1.6e-5 on the
+    full flight, measured)."""
     gfg = ng.graph.linearize(values)
-    last = ([U] if ng.guid else []) + [S(st) for st in ng.blocks]
-    order = gtsam.Ordering.ColamdConstrainedLastGaussianFactorGraph(gfg, last)
-    return gfg.eliminateMultifrontal(order, gtsam.EliminateQR)
+    order = gtsam.Ordering()
+    for k in range(ng.ep.size):
+        order.push_back(X(k))
+    for k in ([U] if ng.guid else []) + [S(st) for st in ng.blocks]:
+        order.push_back(k)
+    return gfg.eliminateSequential(order, gtsam.EliminateQR)
 
 
-def compare(ng: NativeGraph, lm: dict, rec, epochs) -> dict:
-    """Native result against pfep-graph's reconstruction: relative differences."""
+def dense_sigmas(ng: NativeGraph, values, epochs) -> tuple:
+    """The independent reference for :meth:`NativeGraph.sigmas`: the dense
+    whitened Jacobian of the graph linearised at ``values`` (numpy's QR,
+    sigmas as the row norms of R^-1); (state sigmas at ``epochs``, bias
+    sigmas by key). Dense: for flights up to the 1 Hz full flight (a
+    12 000 x 3 500 matrix)."""
+    gfg = ng.graph.linearize(values)
+    order = gtsam.Ordering()
+    keys = [X(k) for k in range(ng.ep.size)] + ([U] if ng.guid else []) + [S(st) for st in ng.blocks]
+    for k in keys:
+        order.push_back(k)
+    a, _ = gfg.jacobian(order)
+    r = np.linalg.qr(a, mode="r")
+    rinv = np.linalg.solve(r, np.eye(r.shape[0]))
+    sig = np.sqrt(np.einsum("ij,ij->i", rinv, rinv))
+    nx = 6 * ng.ep.size
+    sx = sig[:nx].reshape(-1, 6)[np.asarray(epochs, dtype=int)]
+    by_key, off = {}, nx
+    for k in keys[ng.ep.size:]:
+        d = values.atVector(k).size
+        by_key[k] = sig[off:off + d]
+        off += d
+    return sx, by_key
+
+
+def compare(ng: NativeGraph, lm: dict, rec, epochs, dense: bool = False) -> dict:
+    """Native result against pfep-graph's reconstruction: relative
+    differences (and, with ``dense``, the native sigmas against
+    :func:`dense_sigmas`)."""
     vals = lm["values"]
     x_n = ng.states(vals)
     t = time.perf_counter()
@@ -245,7 +303,21 @@ def compare(ng: NativeGraph, lm: dict, rec, epochs) -> dict:
     d_b = float(max(abs(eb_n[i] - eb_r[i]) / sb_r[i] for i in ids))
     return {"state_sigma_rel": d_sig_x, "bias_sigma_rel": d_sig_b,
             "trajectory_rel_to_correction": d_x, "trajectory_over_sigma": d_x_sigma,
-            "bias_estimate_over_sigma": d_b, "marginals_s": t_marg}
+            "bias_estimate_over_sigma": d_b, "marginals_s": t_marg,
+            **(_dense_check(ng, vals, epochs, sx_n, sb_n) if dense else {})}
+
+
+def _dense_check(ng: NativeGraph, values, epochs, sx_n, sb_n) -> dict:
+    """Largest relative difference of the native sigmas from the dense reference."""
+    sx_d, by_key = dense_sigmas(ng, values, epochs)
+    sb_d = {}
+    if ng.guid:
+        sb_d.update({p.id: by_key[U][i] * p.sigma for i, p in enumerate(ng.guid)})
+    for st, ps in ng.blocks.items():
+        sb_d.update({p.id: by_key[S(st)][j] * p.sigma for j, p in enumerate(ps)})
+    ok = sx_d > 0
+    return {"state_sigma_rel_dense": float(np.max(np.abs(sx_n[ok] - sx_d[ok]) / sx_d[ok])),
+            "bias_sigma_rel_dense": float(max(abs(sb_n[i] - sb_d[i]) / sb_d[i] for i in sb_d))}
 
 
 def scaling(rate_hz: float, fractions=(0.25, 0.5, 1.0), seed: int = 1) -> list:
@@ -409,6 +481,8 @@ def parse_args(argv=None):
                    help="GTSAM's optimisers against graph.linearize on trivial CustomFactors")
     p.add_argument("--driver", choices=("gtsam", "python"), default="gtsam",
                    help="gtsam: LevenbergMarquardtOptimizer; python: the same LM steps from Python")
+    p.add_argument("--dense", action="store_true",
+                   help="also check the sigmas against a dense QR of the linearised graph")
     p.add_argument("--json", default=None)
     return p.parse_args(argv)
 
@@ -444,7 +518,7 @@ def main(argv=None):
         t_rec = time.perf_counter() - t
         print(f"pfep-graph reconstruct: {rec.iterations} iterations, {t_rec:.2f} s", flush=True)
         epochs = np.arange(0, ng.ep.size, args.sigma_every)
-        cmp_ = compare(ng, lm, rec, epochs)
+        cmp_ = compare(ng, lm, rec, epochs, dense=args.dense)
         print("native - reconstruct: " + ", ".join(f"{k} {v:.2e}" for k, v in cmp_.items()))
         res = {"driver": args.driver, "epochs": int(ng.ep.size), "factors": int(ng.graph.size()),
                "build_s": t_build,
