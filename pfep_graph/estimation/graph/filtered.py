@@ -69,39 +69,6 @@ def filtered_history(cs: ChainSystem, outputs=()) -> Filtered:
 _RING = 8     # epochs whose square roots are kept for one batched read-out (8 x 60 x 60: in L2)
 
 
-def _first_use_order(cs: ChainSystem, rows: np.ndarray):
-    """z in the order of first use: a permutation of z's columns and, for each
-    epoch, how many of them (a leading block) the rows up to it touch.
-
-    Until a column is touched its row and column of U stay the prior's
-    (U = [[U_t, 0], [0, D]] and an update by rows on the leading t columns
-    changes only U_t), so each epoch's update works on the leading block."""
-    k_ep = cs.n_epochs
-    ob = 6 if cs.x0_free else 0
-    nz = rows.shape[1]
-    first = np.full(nz, k_ep)
-    if rows.shape[0]:
-        touched = rows != 0.0
-        row = np.argmax(touched, axis=0)               # first row touching each column
-        used = touched[row, np.arange(nz)]
-        first[used] = cs.obs_epoch[row[used]]
-    first[:ob] = 0
-    order = np.argsort(first, kind="stable")
-    n_t = np.searchsorted(first[order], np.arange(k_ep), side="right")
-    return order, n_t
-
-
-def _take_columns(a: np.ndarray, order: np.ndarray) -> np.ndarray:
-    """``a[:, order]`` as a C-ordered copy, by runs of consecutive columns
-    (the first-use order moves whole bias blocks: a few slice copies, where
-    numpy's gather of a strided view took 25 times as long, measured)."""
-    out = np.empty((a.shape[0], order.size))
-    cut = np.flatnonzero(np.diff(order) != 1) + 1
-    for s, e in zip(np.r_[0, cut].tolist(), np.r_[cut, order.size].tolist()):
-        out[:, s:e] = a[:, order[s]:order[s] + e - s]
-    return out
-
-
 def _filtered_potter(cs: ChainSystem, outs) -> Filtered:
     """With exact dynamics and no neglected component: a square-root
     covariance update of z = (x_0, B) per epoch (Potter's form for a block
@@ -111,56 +78,50 @@ def _filtered_potter(cs: ChainSystem, outs) -> Filtered:
     update (measured 1e-13 on the named cases) with matrix products
     instead of a QR and a triangular inverse per epoch.
 
-    Speed (the update is a few 60 x 16 x 60 products an epoch, where call
-    overhead weighs as much as the arithmetic): z's columns in the order of
-    first use, each update on the leading block touched so far
-    (:func:`_first_use_order`); (S + L^T)^-1 = L^-T (L + I)^-1 as an explicit
-    16 x 16 inverse (LU, faster than a solve with 60 right-hand sides);
-    the read-out (x_k = L_k U, the bias variances) batched over a ring of
-    :data:`_RING` epochs' square roots."""
+    Speed (the update is a few 54 x 16 x 54 products an epoch, where call
+    overhead weighs as much as the arithmetic): (S + L^T)^-1 = L^-T (L + I)^-1
+    as an explicit 16 x 16 inverse by LU (a solve with the 54 right-hand
+    sides took three times as long, measured), and the read-out (x_k = L_k U,
+    the bias variances) batched over a ring of :data:`_RING` epochs' square
+    roots. (Restricting each update to the leading block of z touched so far,
+    in an order of first use, saved less than the permutation cost at 10 Hz.)"""
     k_ep = cs.n_epochs
     nb = cs.n_b
     ob = 6 if cs.x0_free else 0
     nz = ob + nb
     ng = cs.g_cols.size
     m, stack = _condensed(cs)
-    order, n_t = _first_use_order(cs, stack[nz:, :nz])
-    inv = np.empty_like(order)
-    inv[order] = np.arange(nz)
-    rows = _take_columns(stack[nz:, :nz], order)
+    rows = np.ascontiguousarray(stack[nz:, :nz])
     lk = m[:, :, (0 if cs.x0_free else 6):6 + ng]
-    lz = np.zeros((k_ep, 6, nz))                       # L_k on z, in the first-use order
-    lz[:, :, inv[:ob]] = lk[:, :, :ob]
-    lz[:, :, inv[ob + cs.g_cols]] = lk[:, :, ob:]
+    lz = np.zeros((k_ep, 6, nz))
+    lz[:, :, :ob] = lk[:, :, :ob]
+    lz[:, :, ob + cs.g_cols] = lk[:, :, ob:]
     u = np.zeros((nz, nz))
     if cs.x0_free:
         u[:6, :6] = np.linalg.inv(cs.w0)          # a square root of P0 (W0 = its inverse)
     i = np.arange(nb)
     u[ob + i, ob + i] = cs.prior_sigma
-    u = np.ascontiguousarray(u[np.ix_(order, order)])
-    y, var_b, roots = _potter_pass(rows, cs.epoch_bounds().tolist(), n_t.tolist(), lz, u, outs)
-    y = y[:, :, inv]
-    var_b = np.ascontiguousarray(var_b[:, inv][:, ob:])
+    y, var_z, roots = _potter_pass(rows, cs.epoch_bounds().tolist(), lz, u, outs)
+    var_b = var_z[:, ob:]
     p_x = y @ np.swapaxes(y, 1, 2)                     # (L_k U)(L_k U)^T, exactly symmetric
-    joint = {k: _potter_joint(r[np.ix_(inv, inv)], lz[k][:, inv], y[k], ob, nb) for k, r in roots.items()}
+    joint = {k: _potter_joint(r, lz[k], y[k], ob, nb) for k, r in roots.items()}
     return Filtered(p_x, var_b, joint)
 
 
-def _potter_pass(rows, bounds: list, n_t: list, lz, u, outs):
-    """The forward pass in the first-use order: y_k = L_k U_k (K+1, 6, nz),
-    diag(U_k U_k^T) (K+1, nz) and U_k at the epochs in ``outs``."""
+def _potter_pass(rows, bounds: list, lz, u, outs):
+    """The forward pass: y_k = L_k U_k (K+1, 6, nz), diag(U_k U_k^T)
+    (K+1, nz) and U_k at the epochs in ``outs``. Each U_k is written into
+    the ring's next slot (the products read the previous one)."""
     k_ep, nz = lz.shape[0], u.shape[0]
     ring = np.empty((_RING, nz, nz))
-    ring[:] = u                    # outside the leading block every root is the prior's
     y = np.empty((k_ep, 6, nz))
-    var_b = np.empty((k_ep, nz))
+    var_z = np.empty((k_ep, nz))
     roots = {}
     start = j = 0
     for k in range(k_ep):
-        a, b, t = bounds[k], bounds[k + 1], n_t[k]
-        ut = u[:t, :t]
+        a, b = bounds[k], bounds[k + 1]
         if b > a:
-            vt = rows[a:b, :t] @ ut                    # V^T, (m, t)
+            vt = rows[a:b] @ u                         # V^T, (m, nz)
             s = vt @ vt.T
             s.flat[::b - a + 1] += 1.0
             chol, info = _POTRF(s, lower=1)
@@ -169,19 +130,19 @@ def _potter_pass(rows, bounds: list, n_t: list, lz, u, outs):
             s += chol.T                                # S + L^T = (L + I) L^T
             lu, piv, info = _GETRF(s, overwrite_a=1)
             x = _GETRI(lu, piv, overwrite_lu=1)[0] @ vt
-            np.subtract(ut, (ut @ vt.T) @ x, out=ring[j, :t, :t])
-            u = ring[j]
+            u = np.subtract(u, (u @ vt.T) @ x, out=ring[j])
         else:
-            ring[j, :t, :t] = ut
+            ring[j] = u
+            u = ring[j]
         if k in outs:
-            roots[k] = ring[j].copy()
+            roots[k] = u.copy()
         j += 1
         if j == _RING or k == k_ep - 1:                # read out the ring
             blk = ring[:j]
             np.matmul(lz[start:k + 1], blk, out=y[start:k + 1])
-            var_b[start:k + 1] = np.einsum("kij,kij->ki", blk, blk)
+            var_z[start:k + 1] = np.einsum("kij,kij->ki", blk, blk)
             start, j = k + 1, 0
-    return y, var_b, roots
+    return y, var_z, roots
 
 
 def _potter_joint(u, lz, y, ob: int, nb: int):
