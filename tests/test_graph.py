@@ -256,6 +256,22 @@ def test_final_marginals_equal_filter(nom, name):
     assert_cov_equal(sol.full_covariance(), res.p_final, rel=tol, corr=tol)
 
 
+@pytest.mark.parametrize("name", sorted(named_cases()))
+def test_filtered_history_equals_filter_every_named_case(nom, name):
+    """For every named case the graph's filtered history (the graph cut at
+    every epoch, straight from the linear system) equals the sequential
+    filter's sigma of every state component and parameter at every epoch,
+    and its joint at the final epoch, to 1e-9 (docs/design.md; measured
+    1e-14 .. 2.9e-10, the largest on random_only and tracking_1000x_better)."""
+    ls = linearize.build(get_case(name), nom)
+    res = sequential.run(ls)
+    filt = graph.filtered_covariance(ls)
+    ok = res.sigma > 0
+    assert np.array_equal(filt.sigma > 0, ok)
+    assert np.max(np.abs(filt.sigma[ok] - res.sigma[ok]) / res.sigma[ok]) < 1e-9
+    assert_cov_equal(filt.p_full[ls.n_epochs - 1], res.p_final, rel=1e-9, corr=1e-9)
+
+
 def test_uncertain_initial_state_equals_filter(nom):
     """An uncertain state at liftoff (P0 > 0, a whitened prior instead of
     the exact constraint) and a case without guidance sources (the
