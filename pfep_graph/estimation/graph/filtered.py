@@ -91,28 +91,31 @@ def _filtered_potter(cs: ChainSystem, outs) -> Filtered:
     nz = ob + nb
     ng = cs.g_cols.size
     m, stack = _condensed(cs)
-    rows = np.ascontiguousarray(stack[nz:, :nz])
-    lk = m[:, :, (0 if cs.x0_free else 6):6 + ng]
-    lz = np.zeros((k_ep, 6, nz))
-    lz[:, :, :ob] = lk[:, :, :ob]
-    lz[:, :, ob + cs.g_cols] = lk[:, :, ob:]
+    rows = stack[nz:, :nz]                             # a strided view: BLAS reads it in place
+    lk = m[:, :, (0 if cs.x0_free else 6):6 + ng]      # L_k on the columns ``sub`` of z
+    sub = np.concatenate([np.arange(ob), ob + cs.g_cols])
     u = np.zeros((nz, nz))
     if cs.x0_free:
         u[:6, :6] = np.linalg.inv(cs.w0)          # a square root of P0 (W0 = its inverse)
     i = np.arange(nb)
     u[ob + i, ob + i] = cs.prior_sigma
-    y, var_z, roots = _potter_pass(rows, cs.epoch_bounds().tolist(), lz, u, outs)
+    y, var_z, roots = _potter_pass(rows, cs.epoch_bounds().tolist(), lk, sub, u, outs)
     var_b = var_z[:, ob:]
     p_x = y @ np.swapaxes(y, 1, 2)                     # (L_k U)(L_k U)^T, exactly symmetric
-    joint = {k: _potter_joint(r, lz[k], y[k], ob, nb) for k, r in roots.items()}
+    joint = {}
+    for k, r in roots.items():
+        lz = np.zeros((6, nz))
+        lz[:, sub] = lk[k]
+        joint[k] = _potter_joint(r, lz, y[k], ob, nb)
     return Filtered(p_x, var_b, joint)
 
 
-def _potter_pass(rows, bounds: list, lz, u, outs):
-    """The forward pass: y_k = L_k U_k (K+1, 6, nz), diag(U_k U_k^T)
-    (K+1, nz) and U_k at the epochs in ``outs``. Each U_k is written into
-    the ring's next slot (the products read the previous one)."""
-    k_ep, nz = lz.shape[0], u.shape[0]
+def _potter_pass(rows, bounds: list, lk, sub, u, outs):
+    """The forward pass: y_k = L_k U_k (K+1, 6, nz) with L_k = ``lk[k]`` on
+    the rows ``sub`` of U, diag(U_k U_k^T) (K+1, nz) and U_k at the epochs
+    in ``outs``. Each U_k is written into the ring's next slot (the
+    products read the previous one)."""
+    k_ep, nz = lk.shape[0], u.shape[0]
     ring = np.empty((_RING, nz, nz))
     y = np.empty((k_ep, 6, nz))
     var_z = np.empty((k_ep, nz))
@@ -139,7 +142,7 @@ def _potter_pass(rows, bounds: list, lz, u, outs):
         j += 1
         if j == _RING or k == k_ep - 1:                # read out the ring
             blk = ring[:j]
-            np.matmul(lz[start:k + 1], blk, out=y[start:k + 1])
+            np.matmul(lk[start:k + 1], blk[:, sub], out=y[start:k + 1])
             var_z[start:k + 1] = np.einsum("kij,kij->ki", blk, blk)
             start, j = k + 1, 0
     return y, var_z, roots
