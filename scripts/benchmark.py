@@ -19,7 +19,7 @@ solved graph; ``filter`` the sequential filter (vector updates),
 KalmanFilter with one vector update per epoch on the exported system,
 ``filterpy_kf_rts`` that plus its rts_smoother. ``reconstruct_1hz`` /
 ``_10hz``: a simulated flight reconstructed with every bias of every station
-(and clocks) estimated. Monte Carlo: ``pfep-graph montecarlo --runs 100``
+(and clocks) estimated (the default model where the package has it). Monte Carlo: ``pfep-graph montecarlo --runs 100``
 with 2 workers, wall clock, idle only.
 
 Jobs are measured in groups, each group in a fresh worker
@@ -79,12 +79,17 @@ def _case(rate_hz: float):
 
 
 def reconstruction_case_all():
-    """The reconstruction model with every bias of every station present:
-    all Table 5-2 biases (range, angles, location) and a clock error per station."""
+    """The reconstruction model with every bias of every station present: the
+    default ``reconstruction`` case where it estimates them from the flight
+    (issue 10: the report's pruned model is then ``reconstruction_report``),
+    else all Table 5-2 biases (range, angles, location) and a clock error per
+    station."""
     from dataclasses import replace
 
-    from pfep_graph.model.cases import get_case
+    from pfep_graph.model.cases import get_case, named_cases
     from pfep_graph.data.report_tables import all_tracking_codes, load_stations
+    if "reconstruction_report" in named_cases():
+        return get_case("reconstruction")
     codes = all_tracking_codes() + tuple(100 * s.number + 10 for s in load_stations())
     return replace(get_case("reconstruction"), name="reconstruction_all_biases",
                    tracking=tuple(sorted(codes)))
@@ -346,11 +351,13 @@ def main(argv=None):
             print_table(cond, group, res)
     idle = out["results"].get("idle", {})
     if "cov_1hz" in idle and "cov_10hz" in idle:
-        t1 = idle["cov_1hz"]["summary"]["graph_filtered"]["median_s"]
-        t10 = idle["cov_10hz"]["summary"]["graph_filtered"]["median_s"]
         e1, e10 = idle["cov_1hz"]["info"]["epochs"], idle["cov_10hz"]["info"]["epochs"]
-        out["filtered_scaling"] = {"epochs_ratio": e10 / e1, "time_ratio": t10 / t1, "bound": 11.0}
-        print(f"\nfiltered history: {e10 / e1:.2f}x epochs, {t10 / t1:.2f}x time (bound 11x)")
+        out["filtered_scaling"] = {}
+        for job in ("graph_filtered", "graph_filtered_pass", "graph"):
+            t1 = idle["cov_1hz"]["summary"][job]["median_s"]
+            t10 = idle["cov_10hz"]["summary"][job]["median_s"]
+            out["filtered_scaling"][job] = {"epochs_ratio": e10 / e1, "time_ratio": t10 / t1, "bound": 11.0}
+            print(f"\n{job}: {e10 / e1:.2f}x epochs, {t10 / t1:.2f}x time (bound 11x for the filtered history)")
     if args.memory:
         out["memory"] = {}
         for group, job in (("cov_10hz", "graph"), ("cov_10hz", "graph_filtered"), ("cov_10hz", "filter"),
