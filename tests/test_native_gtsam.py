@@ -29,7 +29,7 @@ def test_native_lm_equals_reconstruct(native):
     correction the estimators made (and of a sigma), every state and bias
     sigma and every bias estimate to 1e-6 relative; the sigmas recovered from
     GTSAM's sequential QR equal a dense QR of the same linearised graph to
-    1e-9 (measured 3e-11 and better on the full 1 Hz flight, BENCHMARKS.md)."""
+    1e-9 (measured 1.8e-11 on the full 1 Hz flight, BENCHMARKS.md)."""
     fl = native.truncate(simulate.simulate(seed=3, rate_hz=1.0), 60.0)
     case = native.native_case()
     ng = native.NativeGraph(fl, case)
