@@ -340,11 +340,13 @@ def main(argv=None):
             print_table(cond, group, res)
     idle = out["results"].get("idle", {})
     if "cov_1hz" in idle and "cov_10hz" in idle:
-        t1 = idle["cov_1hz"]["summary"]["graph_filtered"]["median_s"]
-        t10 = idle["cov_10hz"]["summary"]["graph_filtered"]["median_s"]
         e1, e10 = idle["cov_1hz"]["info"]["epochs"], idle["cov_10hz"]["info"]["epochs"]
-        out["filtered_scaling"] = {"epochs_ratio": e10 / e1, "time_ratio": t10 / t1, "bound": 11.0}
-        print(f"\nfiltered history: {e10 / e1:.2f}x epochs, {t10 / t1:.2f}x time (bound 11x)")
+        out["filtered_scaling"] = {}
+        for job in ("graph_filtered", "graph_filtered_pass", "graph"):
+            t1 = idle["cov_1hz"]["summary"][job]["median_s"]
+            t10 = idle["cov_10hz"]["summary"][job]["median_s"]
+            out["filtered_scaling"][job] = {"epochs_ratio": e10 / e1, "time_ratio": t10 / t1, "bound": 11.0}
+            print(f"\n{job}: {e10 / e1:.2f}x epochs, {t10 / t1:.2f}x time (bound 11x for the filtered history)")
     if args.memory:
         out["memory"] = {}
         for group, job in (("cov_10hz", "graph"), ("cov_10hz", "graph_filtered"), ("cov_10hz", "filter"),

@@ -16,7 +16,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg.lapack import dgesv as _GESV
+from scipy.linalg.lapack import dgetrf as _GETRF
+from scipy.linalg.lapack import dgetri as _GETRI
 from scipy.linalg.lapack import dpotrf as _POTRF
 from scipy.linalg.lapack import dtpqrt as _TPQRT
 from scipy.linalg.lapack import dtrtri as _TRTRI
@@ -65,6 +66,9 @@ def filtered_history(cs: ChainSystem, outputs=()) -> Filtered:
     return _filtered_noisy(cs, outs)
 
 
+_RING = 8     # epochs whose square roots are kept for one batched read-out (8 x 60 x 60: in L2)
+
+
 def _filtered_potter(cs: ChainSystem, outs) -> Filtered:
     """With exact dynamics and no neglected component: a square-root
     covariance update of z = (x_0, B) per epoch (Potter's form for a block
@@ -72,27 +76,51 @@ def _filtered_potter(cs: ChainSystem, outs) -> Filtered:
     U <- U - (U V) L^-T (L + I)^-1 V^T, so that U U^T = P - P J^T S^-1 J P),
     then x_k = L_k z. The same covariances as the square-root information
     update (measured 1e-13 on the named cases) with matrix products
-    instead of a QR and a triangular inverse per epoch."""
+    instead of a QR and a triangular inverse per epoch.
+
+    Speed (the update is a few 54 x 16 x 54 products an epoch, where call
+    overhead weighs as much as the arithmetic): (S + L^T)^-1 = L^-T (L + I)^-1
+    as an explicit 16 x 16 inverse by LU (a solve with the 54 right-hand
+    sides took three times as long, measured), and the read-out (x_k = L_k U,
+    the bias variances) batched over a ring of :data:`_RING` epochs' square
+    roots. (Restricting each update to the leading block of z touched so far,
+    in an order of first use, saved less than the permutation cost at 10 Hz.)"""
     k_ep = cs.n_epochs
     nb = cs.n_b
     ob = 6 if cs.x0_free else 0
     nz = ob + nb
     ng = cs.g_cols.size
     m, stack = _condensed(cs)
-    rows = np.ascontiguousarray(stack[nz:, :nz])
-    bounds = cs.epoch_bounds().tolist()
+    rows = stack[nz:, :nz]                             # a strided view: BLAS reads it in place
+    lk = m[:, :, (0 if cs.x0_free else 6):6 + ng]      # L_k on the columns ``sub`` of z
+    sub = np.concatenate([np.arange(ob), ob + cs.g_cols])
     u = np.zeros((nz, nz))
     if cs.x0_free:
         u[:6, :6] = np.linalg.inv(cs.w0)          # a square root of P0 (W0 = its inverse)
     i = np.arange(nb)
     u[ob + i, ob + i] = cs.prior_sigma
-    lk = m[:, :, (0 if cs.x0_free else 6):6 + ng]
-    lz = np.zeros((k_ep, 6, nz))
-    lz[:, :, :ob] = lk[:, :, :ob]
-    lz[:, :, ob + cs.g_cols] = lk[:, :, ob:]
-    y = np.empty((k_ep, 6, nz))
-    var_b = np.empty((k_ep, nb))
+    y, var_z, roots = _potter_pass(rows, cs.epoch_bounds().tolist(), lk, sub, u, outs)
+    var_b = var_z[:, ob:]
+    p_x = y @ np.swapaxes(y, 1, 2)                     # (L_k U)(L_k U)^T, exactly symmetric
     joint = {}
+    for k, r in roots.items():
+        lz = np.zeros((6, nz))
+        lz[:, sub] = lk[k]
+        joint[k] = _potter_joint(r, lz, y[k], ob, nb)
+    return Filtered(p_x, var_b, joint)
+
+
+def _potter_pass(rows, bounds: list, lk, sub, u, outs):
+    """The forward pass: y_k = L_k U_k (K+1, 6, nz) with L_k = ``lk[k]`` on
+    the rows ``sub`` of U, diag(U_k U_k^T) (K+1, nz) and U_k at the epochs
+    in ``outs``. Each U_k is written into the ring's next slot (the
+    products read the previous one)."""
+    k_ep, nz = lk.shape[0], u.shape[0]
+    ring = np.empty((_RING, nz, nz))
+    y = np.empty((k_ep, 6, nz))
+    var_z = np.empty((k_ep, nz))
+    roots = {}
+    start = j = 0
     for k in range(k_ep):
         a, b = bounds[k], bounds[k + 1]
         if b > a:
@@ -102,14 +130,22 @@ def _filtered_potter(cs: ChainSystem, outs) -> Filtered:
             chol, info = _POTRF(s, lower=1)
             if info != 0:
                 raise IllPosedError(f"innovation covariance at epoch {k} is not positive definite")
-            # L^-T (L + I)^-1 = (S + L^T)^-1: one LU solve for all of V^T
-            u -= (u @ vt.T) @ _GESV(s + chol.T, vt, overwrite_a=1, overwrite_b=1)[2]
-        np.matmul(lz[k], u, out=y[k])
-        var_b[k] = np.einsum("ij,ij->i", u[ob:], u[ob:])
+            s += chol.T                                # S + L^T = (L + I) L^T
+            lu, piv, info = _GETRF(s, overwrite_a=1)
+            x = _GETRI(lu, piv, overwrite_lu=1)[0] @ vt
+            u = np.subtract(u, (u @ vt.T) @ x, out=ring[j])
+        else:
+            ring[j] = u
+            u = ring[j]
         if k in outs:
-            joint[k] = _potter_joint(u, lz[k], y[k], ob, nb)
-    p_x = y @ np.swapaxes(y, 1, 2)                     # (L_k U)(L_k U)^T, exactly symmetric
-    return Filtered(p_x, var_b, joint)
+            roots[k] = u.copy()
+        j += 1
+        if j == _RING or k == k_ep - 1:                # read out the ring
+            blk = ring[:j]
+            np.matmul(lk[start:k + 1], blk[:, sub], out=y[start:k + 1])
+            var_z[start:k + 1] = np.einsum("kij,kij->ki", blk, blk)
+            start, j = k + 1, 0
+    return y, var_z, roots
 
 
 def _potter_joint(u, lz, y, ob: int, nb: int):
