@@ -152,6 +152,33 @@ def model_line(rec) -> str:
             f"(no prior sigma); {len(rec.separability.get('groups', []))} inseparable group(s)")
 
 
+def model_listing(rec) -> list:
+    """Every estimated parameter, grouped, with why (console lines): the
+    platform sources, then one line per station."""
+    est = [(p, rec.reasons[i] if rec.reasons else "") for i, p in enumerate(rec.params) if not p.neglected]
+    g = [p.id for p, _ in est if p.kind == "guidance"]
+    lines = []
+    if g:
+        lines.append(f"platform error sources {', '.join(map(str, g))}: the platform model of case "
+                     f"{rec.case.name!r}")
+    by_station: dict = {}
+    for p, why in est:
+        if p.kind == "tracking":
+            by_station.setdefault(p.station, []).append((p, why))
+    for st, items in sorted(by_station.items()):
+        label = items[0][0].name.rsplit(" ", 1)[0]
+        what = ", ".join(p.name.rsplit(" ", 1)[1] for p, _ in items)
+        why = ("from its data: a bias of each observable it reports, its location, its clock"
+               if rec.case.tracking_model == "data" else f"in the tracking list of case {rec.case.name!r}")
+        lines.append(f"station {st} {label}: {what} ({why})")
+    for x in rec.left_out:
+        lines.append(f"held at zero: {x['code']} ({x['reason']})")
+    for grp in rec.separability.get("groups", []):
+        lines.append(f"inseparable: {', '.join(grp['sources'])} (the data cannot tell them apart; "
+                     f"calibrate one of {', '.join(grp['calibrate_one_of']) or 'them'})")
+    return lines
+
+
 def _summary(rec, truth, figs) -> dict:
     summary = {"case": rec.case.name, "iterations": rec.iterations, "converged": rec.converged,
                "chi2": rec.chi2, "dof": rec.dof, "chi2_per_dof": rec.chi2 / max(rec.dof, 1),

@@ -98,7 +98,7 @@ def add_reconstruct(subs):
 
 
 def cmd_reconstruct(args, progress):
-    from ..analysis.reconstruction_outputs import reconstruction_outputs
+    from ..analysis.reconstruction_outputs import model_listing, reconstruction_outputs
     from ..data import flight
     from ..estimation import adequacy, reconstruct
     from ..model.cases import get_case
@@ -126,6 +126,9 @@ def cmd_reconstruct(args, progress):
         msg += (f"; against the truth: position {s['position_error_end_m']:.1f} m, velocity "
                 f"{s['velocity_error_end_m_s']:.3f} m/s, NEES {s['nees_state_end']:.2f}")
     print(msg + f"; results in {args.out}")
+    if not args.quiet:
+        for line in model_listing(rec):
+            print(f"  {line}")
     ma = s["model_adequacy"]
     print(f"{s['model']}; model adequacy: p = {ma['p_value']:.3g} (chi2 {ma['chi2']:.1f} on {ma['dof']} dof), "
           f"{len(ma['flags'])} of {ma['tests']} tests failed at a family-wise false-alarm rate of "

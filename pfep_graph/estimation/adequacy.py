@@ -6,8 +6,7 @@ measurements the fit used (not edited out) enter. Under a model that fits, each 
 standard normal variable up to the fit's own projection: the fitted parameters take out a few
 degrees of freedom (one per estimated unknown carrying no prior; the priors add as many
 pseudo-observations as they constrain), which the whole-fit test counts in its degrees of
-freedom and which makes the per-channel tests slightly conservative (a fitted residual has a
-variance below 1).
+freedom and the per-channel tests in their null moments.
 
 Tests, each with a p-value:
 
@@ -15,10 +14,12 @@ Tests, each with a p-value:
   sigma_j)^2 over the estimated parameters' prior pseudo-observations, against chi-square with
   the fit's degrees of freedom (upper tail);
 * per station and observable with at least ``MIN_CHANNEL`` measurements:
-  **mean**: sqrt(n) mean(z), standard normal under the model (two-sided): a missing bias,
-  location or clock error shows as a mean; **serial_correlation**: the lag-1 autocorrelation
-  of the de-meaned z in time order, r_1, with sqrt(n) r_1 standard normal under white residuals
-  (upper tail: an unmodelled systematic error makes neighbouring residuals alike).
+  **mean**: the sum of z over its standard deviation under the model (two-sided): a missing
+  bias, location or clock error shows as a mean; **serial_correlation**: the lag-1 sum of the
+  de-meaned z in time order, centred on its expectation under the model and over sqrt(n - 1)
+  (upper tail: an unmodelled systematic error makes neighbouring residuals alike). Both use the
+  fit's exact null moments (:func:`fitted_moments`, :func:`channel_statistics`): a fitted
+  residual is not white (a channel's own estimated bias takes up its mean).
 
 The family-wise false-alarm rate ``alpha`` (default 1 %) is the probability that any test of
 one reconstruction fails when the model fits: each of the N tests runs at the Sidak level
@@ -40,27 +41,52 @@ def sidak_level(alpha: float, n_tests: int) -> float:
     return float(-np.expm1(np.log1p(-alpha) / max(n_tests, 1)))
 
 
-def channel_statistics(z_sorted: np.ndarray) -> dict:
+def fitted_moments(q_rows: np.ndarray) -> tuple:
+    """Null moments of one channel's fitted residuals from its rows of
+    Q = J R^-1 (time order, (n, n_z); J the whitened Jacobian of the
+    measurements on the unknowns, R the square-root information of the fit,
+    so that the residuals' covariance is I - Q Q^T): (variance of their sum,
+    n - |Q^T 1|^2; expected lag-1 sum, -sum_i Q_i . Q_i+1)."""
+    s = q_rows.sum(axis=0)
+    n = q_rows.shape[0]
+    return float(n - s @ s), float(-np.sum(q_rows[:-1] * q_rows[1:]))
+
+
+def channel_statistics(z_sorted: np.ndarray, moments: tuple | None = None) -> dict:
     """Mean and serial-correlation statistics of one channel's whitened
     residuals in time order, (n,): ``{"n", "mean", "mean_stat", "mean_p",
-    "lag1", "lag1_stat", "lag1_p"}``."""
+    "lag1", "lag1_stat", "lag1_p"}``.
+
+    With ``moments`` (:func:`fitted_moments`) the statistics are exact in
+    their first two moments for fitted residuals: the sum over the standard
+    deviation the fit leaves it, n - |Q^T 1|^2 (a channel whose own bias is
+    estimated keeps little: the test then weighs the bias the fit took up
+    against its prior), and the de-meaned lag-1 sum centred on its
+    expectation (the fit makes neighbouring residuals alike or opposite:
+    -sum Q_i.Q_i+1 - var(sum) / n) over sqrt(n - 1). Without, white
+    residuals are assumed: sqrt(n) mean and sqrt(n) r_1."""
     z = np.asarray(z_sorted, dtype=float)
     n = z.size
     m = float(z.mean())
-    t_mean = m * np.sqrt(n)
     d = z - m
     ss = float(d @ d)
-    r1 = float(d[:-1] @ d[1:] / ss) if ss > 0 and n > 1 else 0.0
-    t_r1 = r1 * np.sqrt(n)
+    lag = float(d[:-1] @ d[1:]) if n > 1 else 0.0
+    r1 = lag / ss if ss > 0 else 0.0
+    if moments is None:
+        t_mean, t_r1 = m * np.sqrt(n), r1 * np.sqrt(n)
+    else:
+        var_sum, lag_sum = moments
+        t_mean = float(z.sum() / np.sqrt(var_sum)) if var_sum > 1e-9 * n else 0.0
+        t_r1 = (lag - (lag_sum - max(var_sum, 0.0) / n)) / np.sqrt(max(n - 1, 1))
     return {"n": int(n), "mean": m, "mean_stat": float(t_mean),
             "mean_p": float(2.0 * stats.norm.sf(abs(t_mean))), "lag1": r1, "lag1_stat": float(t_r1),
             "lag1_p": float(stats.norm.sf(t_r1))}
 
 
 def channels(t_s, station, kind, normalized, used) -> list:
-    """((station, observable), time-ordered whitened residuals) of every
-    channel with at least ``MIN_CHANNEL`` used measurements, in station and
-    observable order."""
+    """((station, observable), time-ordered whitened residuals, their
+    measurement indices) of every channel with at least ``MIN_CHANNEL`` used
+    measurements, in station and observable order."""
     out = []
     station = np.asarray(station)
     kind = np.asarray(kind)
@@ -70,11 +96,12 @@ def channels(t_s, station, kind, normalized, used) -> list:
             if sel.size < MIN_CHANNEL:
                 continue
             order = sel[np.argsort(np.asarray(t_s)[sel], kind="stable")]
-            out.append(((s, str(k)), np.asarray(normalized)[order]))
+            out.append(((s, str(k)), np.asarray(normalized)[order], order))
     return out
 
 
-def run_tests(chi2: float, dof: int, chans: list, alpha: float = FALSE_ALARM_RATE) -> dict:
+def run_tests(chi2: float, dof: int, chans: list, alpha: float = FALSE_ALARM_RATE,
+              moments: dict | None = None) -> dict:
     """Every test of one reconstruction and the flags (failed tests).
 
     Parameters
@@ -82,9 +109,11 @@ def run_tests(chi2: float, dof: int, chans: list, alpha: float = FALSE_ALARM_RAT
     chi2, dof : float, int
         The fit's cost at the solution and its degrees of freedom.
     chans : list
-        ``((station, observable), z)`` from :func:`channels`.
+        ``((station, observable), z, ...)`` from :func:`channels`.
     alpha : float
         Family-wise false-alarm rate.
+    moments : dict, optional
+        (station, observable) -> :func:`fitted_moments` of the channel.
     """
     n_tests = 1 + 2 * len(chans)
     level = sidak_level(alpha, n_tests)
@@ -94,8 +123,8 @@ def run_tests(chi2: float, dof: int, chans: list, alpha: float = FALSE_ALARM_RAT
         flags.append({"station": None, "observable": None, "test": "chi_square",
                       "statistic": float(chi2 / dof), "p_value": p_fit})
     table = []
-    for (s, k), z in chans:
-        c = channel_statistics(z)
+    for (s, k), z, *_ in chans:
+        c = channel_statistics(z, (moments or {}).get((s, k)))
         table.append({"station": s, "observable": k, **c})
         if c["mean_p"] < level:
             flags.append({"station": s, "observable": k, "test": "mean", "statistic": c["mean_stat"],
@@ -105,7 +134,7 @@ def run_tests(chi2: float, dof: int, chans: list, alpha: float = FALSE_ALARM_RAT
                           "statistic": c["lag1_stat"], "p_value": c["lag1_p"]})
     return {"chi2": float(chi2), "dof": int(dof), "p_value": p_fit, "false_alarm_rate": float(alpha),
             "tests": n_tests, "per_test_level": level, "correction": "Sidak", "channels": table,
-            "flags": flags}
+            "null_moments": "fitted" if moments else "white", "flags": flags}
 
 
 def suggest(result: dict, reductions: dict, names: dict, station_of: dict, note: str = "") -> None:

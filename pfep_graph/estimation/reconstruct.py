@@ -396,11 +396,35 @@ def candidate_reductions(fit: _Fit, st: _FitState, stations) -> tuple:
     return {p.id: float(u[j] ** 2 / info[j]) for j, p in enumerate(cands)}, cands
 
 
+def _channel_moments(st: _FitState, chans) -> dict | None:
+    """Null moments of each channel's fitted residuals (adequacy.fitted_moments)
+    from the final elimination: Q = J R^-1 with J the condensed, whitened rows
+    of the used measurements on z = (x_0 if free, estimated biases). None for
+    noisy dynamics (the states are not functions of z)."""
+    from scipy.linalg import solve_triangular
+
+    bn = st.bn
+    if not isinstance(bn, graph.ChainElimination) or bn.m is None:
+        return None
+    cs = bn.cs
+    stack = cs.cache.get("condensed", (None, None))[1]
+    if stack is None:
+        return None
+    n_obs = cs.obs_epoch.size
+    n_z = bn.r_zz.shape[0]
+    jac = stack[stack.shape[0] - n_obs:, :n_z]                 # [x_0 | B estimated first]
+    q = solve_triangular(bn.r_zz, jac.T, trans="T", check_finite=False).T
+    used = np.nonzero(st.used)[0]
+    row_of = np.empty(st.used.size, dtype=int)                  # flight index -> condensed row
+    row_of[used[np.argsort(st.ls.obs_epoch, kind="stable")]] = np.arange(n_obs)
+    return {key: adequacy.fitted_moments(q[row_of[idx]]) for key, _, idx in chans}
+
+
 def _assess(fit: _Fit, st: _FitState, rec: Reconstruction, alpha: float) -> dict:
     """The model-adequacy tests of a reconstruction, each flag with its suggestion."""
     r = rec.residuals
     chans = adequacy.channels(r["t_s"], r["station"], r["kind"], r["normalized"], r["used"])
-    res = adequacy.run_tests(rec.chi2, rec.dof, chans, alpha)
+    res = adequacy.run_tests(rec.chi2, rec.dof, chans, alpha, _channel_moments(st, chans))
     if res["flags"]:
         flagged = {f["station"] for f in res["flags"]}
         stations = set(fit.flight.stations) if None in flagged else flagged
