@@ -474,12 +474,13 @@ def test_floor_makes_the_every_bias_model_consistent_from_the_first_second(error
 
 
 
-@pytest.mark.xfail(strict=True, reason="quantised telemetry (0.05 m/s pulses): the integrated velocity "
-                   "error is q (frac(W0/q) - frac(W(t)/q)), a constant per-flight offset (the sub-pulse phase "
-                   "at liftoff, sigma q/sqrt(12)) plus white rounding; the quantisation covariance models only "
-                   "the white part: every-bias model, 6 flights, mean NEES 9.2, 59, 59, 15 at 1, 5, 10, 30 s "
-                   "(1.6, 3.5, 3.7, 3.9 with the offset as an initial-velocity covariance)")
 def test_quantised_flight_early_nees_is_meaningful(workdir, case_file):
+    # quantised telemetry (0.05 m/s pulses): the integrated velocity error is q (frac(W0/q) -
+    # frac(W(t)/q)), a constant per-flight offset (the sub-pulse phase at liftoff, sigma
+    # q/sqrt(12)) plus white rounding. With the white part only in the covariance: every-bias
+    # model, 6 flights, mean NEES 9.2, 59, 59, 15 at 1, 5, 10, 30 s. reconstruct now estimates the
+    # liftoff phase as an initial-velocity error (reconstruct.liftoff_covariance): measured
+    # 2.25, 5.14, 3.59, 4.87 (seed 303) and 0.41, 7.70, 6.36, 6.26 (seed 305)
     for s in (303, 305):
         fl = flightgen.generate(s, errors=flightgen.ErrorConfig(quantum_m_s=0.05))
         fit = ic.reconstruct_file(flightgen.write(fl, workdir / f"quant_{s}.h5"), ic.ALL_BIASES, case_file, s)

@@ -200,7 +200,7 @@ def _setup(flight: Flight, case: Case, grid_s: float, extra=()) -> _Fit:
     own_code = flight.radar_station * 100 + kind_type
     trk_index = {p.id: i - ng for i, p in enumerate(params) if p.kind == "tracking"}
     return _Fit(flight=flight, case=case, params=params, ng=ng, programs=programs, sig=sig, coef=coef,
-                p0_x=initial_state_covariance(case), psd=process_noise_psd(case), ep=ep,
+                p0_x=liftoff_covariance(case, flight.quantum_m_s), psd=process_noise_psd(case), ep=ep,
                 obs_epoch=obs_epoch, own_code=own_code, trk_index=trk_index, x0=x0,
                 groups=_RadarGroups(flight, flight.frame), reasons=reasons, left_out=tuple(left_out))
 
@@ -482,6 +482,26 @@ def reconstruct(flight: Flight, case: str | Case = "reconstruction", robust: str
     rec.adequacy = _assess(fit, st, rec, false_alarm_rate)
     rec.timings["total_s"] = time.perf_counter() - t_start
     return rec
+
+
+PAD_POSITION_SIGMA_M = 1e-3      # the surveyed pad: known far better than any radar sees
+
+
+def liftoff_covariance(case: Case, quantum_m_s: float) -> np.ndarray:
+    """The prior of the state at liftoff, (6, 6): the case's; for a case
+    with a known state and quantised telemetry, the pulse phase at liftoff.
+
+    A pulse-integrating accelerometer telemeters the accumulated count, so
+    the velocity integrated from the increments is off by the rounding of
+    the count at each sample minus that at liftoff: q (frac(W0/q) -
+    frac(W(t)/q)). The liftoff term is one constant per flight and axis,
+    uniform over a pulse (sigma q / sqrt(12)): an initial-velocity error the
+    fit estimates (the white part is :func:`quantisation_covariance`). The
+    position keeps a 1 mm sigma (the exact elimination frees x_0 as a whole)."""
+    p0 = initial_state_covariance(case)
+    if quantum_m_s > 0 and not np.any(np.diag(p0) > 0):
+        p0 = np.diag([PAD_POSITION_SIGMA_M**2] * 3 + [quantum_m_s**2 / 12.0] * 3)
+    return p0
 
 
 def quantisation_covariance(t_s, h_s: float, quantum_m_s: float) -> np.ndarray:
