@@ -286,7 +286,8 @@ def montecarlo_wall(runs: int, workers: int) -> float:
 
 
 def print_table(cond: str, group: str, res: dict):
-    print(f"\n[{cond}] {group}  {res['info']}")
+    la = res.get("load_average_1min", [float("nan")] * 2)
+    print(f"\n[{cond}] {group}  {res['info']}  (1-min load average {la[0]:.2f} before, {la[1]:.2f} after)")
     print(f"  {'job':18s} {'median':>9s} {'min':>9s} {'max':>9s}")
     for k, s in res["summary"].items():
         print(f"  {k:18s} {s['median_s']:9.4f} {s['min_s']:9.4f} {s['max_s']:9.4f}  s (n={s['n']})")
@@ -329,11 +330,13 @@ def main(argv=None):
         out["results"][cond] = {}
         for group in args.groups:
             reps = args.repeats if group == "cov_1hz" else max(3, args.repeats // 3)
+            load0 = os.getloadavg()[0]
             if cond == "loaded":
                 with Neighbours(args.neighbours):
                     res = _spawn(["--worker", group, "--repeats", str(reps)])
             else:
                 res = _spawn(["--worker", group, "--repeats", str(reps)])
+            res["load_average_1min"] = [load0, os.getloadavg()[0]]   # before, after the group
             res["summary"] = {k: _summary(v) for k, v in res["times_s"].items()}
             res["ratios"] = _ratios(res["times_s"])
             out["results"][cond][group] = res
