@@ -54,6 +54,24 @@ def test_estimators_run_single_threaded(tiny, monkeypatch):
     assert all(t == {1} for _, t in seen)
 
 
+def test_reconstruction_runs_single_threaded(monkeypatch):
+    """A reconstruction, its separability diagnostics included (eigh of the
+    bias information: measured 0.37 s a call beside busy processes with the
+    default threads, milliseconds in one), sees one BLAS thread."""
+    from pfep_graph.analysis import simulate
+    from pfep_graph.estimation import reconstruct, separability
+    seen = []
+    eigh = separability.np.linalg.eigh
+
+    def spy(a):
+        seen.append(set(_blas_threads().values()))
+        return eigh(a)
+    monkeypatch.setattr(separability.np.linalg, "eigh", spy)
+    fl = simulate.simulate(seed=2, rate_hz=0.2)
+    reconstruct.reconstruct(fl)
+    assert seen and all(t == {1} for t in seen)
+
+
 def test_local_cluster_respects_the_cores(monkeypatch):
     """A local cluster's workers x BLAS threads never exceed the cores: each
     worker reports its BLAS threads (and runs with glibc's adaptive malloc);

@@ -55,6 +55,7 @@ from . import adequacy, graph
 from .discretisation import piecewise_constant_floor
 from .g_sensitive_scale import resolve_g_scale
 from .linear_system import MAX_G, LinearSystem, fill_bias_columns
+from .threads import small_matrix
 
 HUBER_K = 1.5
 EDIT_SIGMA = 5.0
@@ -409,12 +410,16 @@ def _assess(fit: _Fit, st: _FitState, rec: Reconstruction, alpha: float) -> dict
     return res
 
 
+@small_matrix
 def reconstruct(flight: Flight, case: str | Case = "reconstruction", robust: str | None = None,
                 edit_sigma: float | None = EDIT_SIGMA, max_iter: int = 12, tol: float = 1e-3,
                 grid_s: float = 1.0, progress=None,
                 false_alarm_rate: float = adequacy.FALSE_ALARM_RATE) -> Reconstruction:
     """Reconstruct a flight: best-estimate trajectory, error sources and
-    tracking biases with their covariances (see the module docstring).
+    tracking biases with their covariances (see the module docstring). All of
+    it (linearisation, elimination, separability and adequacy diagnostics:
+    matrices of 80 x 80 and smaller) runs in one BLAS thread
+    (:mod:`pfep_graph.estimation.threads`).
 
     Parameters
     ----------
