@@ -22,7 +22,11 @@ KalmanFilter with one vector update per epoch on the exported system,
 from the data: every bias, location and clock of every station), with its
 model-adequacy tests; ``reconstruct_report_1hz`` / ``_10hz`` the same flight
 with the report's pruned 34-bias model (``reconstruction_report``), whose
-adequacy flags add the candidates' score test. Monte Carlo: ``pfep-graph montecarlo --runs 100``
+adequacy flags add the candidates' score test. ``scaling``: the filtered
+history on a solved graph and the covariance solve at 1 and 10 Hz in one
+process, round-robin, so that the 10 Hz / 1 Hz ratio is taken within a
+round (the cov_1hz and cov_10hz groups run at different times, on a shared
+machine under different loads). Monte Carlo: ``pfep-graph montecarlo --runs 100``
 with 2 workers, wall clock, idle only.
 
 Jobs are measured in groups, each group in a fresh worker
@@ -63,6 +67,7 @@ GROUPS = {
     "cov_10hz": ("linearize", "graph", "bare_qr", "graph_filtered", "graph_filtered_pass", "filter",
                  "filterpy_kf", "filterpy_kf_rts"),
     "reconstruct": ("reconstruct_1hz", "reconstruct_10hz", "reconstruct_report_1hz", "reconstruct_report_10hz"),
+    "scaling": ("graph_filtered_pass_1hz", "graph_filtered_pass_10hz", "graph_1hz", "graph_10hz"),
 }
 RATIOS = {   # name: (numerator, denominator, acceptance bound or None)
     "graph / bare EliminateQR": ("graph", "bare_qr", 2.0),
@@ -70,6 +75,8 @@ RATIOS = {   # name: (numerator, denominator, acceptance bound or None)
     "filter / filterpy KF": ("filter", "filterpy_kf", 1.0),
     "filtered history (from ls) / smoothed solve": ("graph_filtered", "graph", 1.3),
     "filtered history (on the solution) / smoothed solve": ("graph_filtered_pass", "graph", 1.3),
+    "filtered history 10 Hz / 1 Hz (10x epochs)": ("graph_filtered_pass_10hz", "graph_filtered_pass_1hz", 11.0),
+    "smoothed solve 10 Hz / 1 Hz (10x epochs)": ("graph_10hz", "graph_1hz", None),
 }
 
 
@@ -131,6 +138,13 @@ def filterpy_run(ls, inp, smooth: bool):
         return rts_smoother(xs, ps, fs, qs)[1]
 
 
+def _graph_job(graph, ls):
+    """The covariance solve: build, eliminate, every epoch's smoothed marginal, the joint of all biases."""
+    sol = graph.solve_covariance(ls, keep_graph=False)
+    sol.history()
+    sol.joint_bias_covariance()
+
+
 def make_jobs(group: str):
     """{name: callable} of a group, with their shared inputs built once."""
     import gtsam
@@ -148,11 +162,6 @@ def make_jobs(group: str):
         gfg, order = lg.gfg, graph.elimination_ordering(ls, layout)
         solved = graph.solve_covariance(ls)
 
-        def graph_job():
-            sol = graph.solve_covariance(ls, keep_graph=False)
-            sol.history()
-            sol.joint_bias_covariance()
-
         def bare_qr():
             if layout.neglected:
                 gfg.eliminatePartialSequential(order, gtsam.EliminateQR)
@@ -160,7 +169,7 @@ def make_jobs(group: str):
                 gfg.eliminateSequential(order, gtsam.EliminateQR)
 
         jobs = {"linearize": lambda: linearize.build(case, nom),
-                "graph": graph_job,
+                "graph": lambda: _graph_job(graph, ls),
                 "bare_qr": bare_qr,
                 "graph_filtered": lambda: graph.filtered_covariance(ls),
                 "graph_filtered_pass": lambda: solved.filtered_history(),
@@ -170,6 +179,15 @@ def make_jobs(group: str):
                 "filterpy_kf_rts": lambda: filterpy_run(ls, inp, True)}
         info = {"epochs": int(ls.n_epochs), "observations": int(ls.obs_t.size),
                 "state": int(ls.n_state)}
+        return {k: jobs[k] for k in GROUPS[group]}, info
+    if group == "scaling":        # 1 and 10 Hz side by side: the ratio within a round
+        jobs, info = {}, {}
+        for r in (1.0, 10.0):
+            ls = linearize.build(_case(r), nom)
+            solved = graph.solve_covariance(ls)
+            jobs[f"graph_filtered_pass_{r:g}hz"] = solved.filtered_history
+            jobs[f"graph_{r:g}hz"] = (lambda ls=ls: _graph_job(graph, ls))
+            info[f"epochs_{r:g}hz"] = int(ls.n_epochs)
         return {k: jobs[k] for k in GROUPS[group]}, info
     if group == "reconstruct":
         flights = {r: simulate.simulate(seed=1, rate_hz=r) for r in (1.0, 10.0)}
@@ -329,7 +347,7 @@ def main(argv=None):
     for cond in args.conditions:
         out["results"][cond] = {}
         for group in args.groups:
-            reps = args.repeats if group == "cov_1hz" else max(3, args.repeats // 3)
+            reps = args.repeats if group in ("cov_1hz", "scaling") else max(3, args.repeats // 3)
             load0 = os.getloadavg()[0]
             if cond == "loaded":
                 with Neighbours(args.neighbours):
@@ -349,7 +367,8 @@ def main(argv=None):
             t1 = idle["cov_1hz"]["summary"][job]["median_s"]
             t10 = idle["cov_10hz"]["summary"][job]["median_s"]
             out["filtered_scaling"][job] = {"epochs_ratio": e10 / e1, "time_ratio": t10 / t1, "bound": 11.0}
-            print(f"\n{job}: {e10 / e1:.2f}x epochs, {t10 / t1:.2f}x time (bound 11x for the filtered history)")
+            print(f"\n{job}: {e10 / e1:.2f}x epochs, {t10 / t1:.2f}x time across the two groups "
+                  "(run at different times: see the scaling group for the ratio within a round)")
     if args.memory:
         out["memory"] = {}
         for group, job in (("cov_10hz", "graph"), ("cov_10hz", "graph_filtered"), ("cov_10hz", "filter"),
