@@ -210,12 +210,14 @@ def worker(group: str, repeats: int) -> dict:
     for fn in jobs.values():          # warm-up
         fn()
     times = {k: [] for k in jobs}
+    cpu = {k: [] for k in jobs}
     for _ in range(repeats):
         for k, fn in jobs.items():
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             fn()
             times[k].append(time.perf_counter() - t0)
-    return {"times_s": times, "info": info}
+            cpu[k].append(time.process_time() - c0)
+    return {"times_s": times, "cpu_s": cpu, "info": info}
 
 
 def memory_worker(group: str, job: str) -> dict:
@@ -312,6 +314,12 @@ def print_table(cond: str, group: str, res: dict):
     for k, r in res["ratios"].items():
         ok = "" if r["bound"] is None else (" <= %.2f %s" % (r["bound"], "met" if r["met"] else "NOT met"))
         print(f"  ratio {k:36s} {r['median']:.3f} ({r['min']:.3f} - {r['max']:.3f}){ok}")
+    print(f"  CPU time of the process (all its threads; a single-threaded job's CPU time is its "
+          "wall time on a free core):")
+    for k, c in res.get("cpu_summary", {}).items():
+        print(f"  {k:18s} {c['median_s']:9.4f} {c['min_s']:9.4f} {c['max_s']:9.4f}  s CPU")
+    for k, r in res.get("cpu_ratios", {}).items():
+        print(f"  CPU ratio {k:32s} {r['median']:.3f} ({r['min']:.3f} - {r['max']:.3f})")
     sys.stdout.flush()
 
 
@@ -357,6 +365,8 @@ def main(argv=None):
             res["load_average_1min"] = [load0, os.getloadavg()[0]]   # before, after the group
             res["summary"] = {k: _summary(v) for k, v in res["times_s"].items()}
             res["ratios"] = _ratios(res["times_s"])
+            res["cpu_summary"] = {k: _summary(v) for k, v in res["cpu_s"].items()}
+            res["cpu_ratios"] = _ratios(res["cpu_s"])
             out["results"][cond][group] = res
             print_table(cond, group, res)
     idle = out["results"].get("idle", {})
