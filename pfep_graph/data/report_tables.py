@@ -29,9 +29,24 @@ ERROR_TYPES = {
     8: "longitude",
     9: "altitude",
     10: "clock",
+    # beyond Appendix A: a GNSS receiver's position and velocity biases, ECEF axes
+    19: "gnss_position_x",
+    20: "gnss_position_y",
+    21: "gnss_position_z",
+    22: "gnss_velocity_x",
+    23: "gnss_velocity_y",
+    24: "gnss_velocity_z",
 }
 ERROR_TYPE_UNITS_SI = {1: "m", 2: "m/s", 3: "rad", 4: "rad", 5: "rad/s", 6: "rad/s",
-                       7: "m", 8: "m", 9: "m", 10: "s"}
+                       7: "m", 8: "m", 9: "m", 10: "s", 19: "m", 20: "m", 21: "m",
+                       22: "m/s", 23: "m/s", 24: "m/s"}
+GNSS_BIAS_TYPES = (19, 20, 21, 22, 23, 24)
+# Station identifiers of the report's nine radars (flight files of schema version 2 name
+# stations by identifier; version 1 files number them 1-9, read as these): the Eastern Range
+# site abbreviation and the radar type.
+REPORT_STATION_IDS = {1: "CNV-FPS16", 2: "MLA-TPQ18", 3: "PAT-FPQ6", 4: "GBI-FPS16",
+                      5: "GBI-TPQ18", 6: "BDA-FPS16", 7: "BDA-FPQ6", 8: "GTK-TPQ18",
+                      9: "ANT-FPQ6"}
 MEASUREMENT_BIAS_TYPES = (1, 2, 3, 4, 5, 6)
 LOCATION_TYPES = (7, 8, 9)
 # Clock (time-tag) bias sigma when a case estimates it: 1 ms, the per-pass
@@ -237,6 +252,11 @@ class Station:
     @property
     def label(self) -> str:
         return f"{self.name} {self.radar}"
+
+    @property
+    def ident(self) -> str:
+        """Station identifier (flight schema version 2), e.g. ``CNV-FPS16``."""
+        return REPORT_STATION_IDS[self.number]
 
     def bias_sigma(self, error_type: int) -> float:
         """Prior sigma (SI) of the tracking bias of this type at this station."""

@@ -39,7 +39,8 @@ SCHEMA_VERSION = 1
 STATE_LABELS_UDC = ("UP", "DR", "CR", "UPD", "DRD", "CRD")
 # report units of the tracking error types (the printed magnitudes of Appendix A)
 TRACKING_REPORT_UNIT = {1: "km", 2: "km/s", 3: "rad", 4: "rad", 5: "rad/s", 6: "rad/s",
-                        7: "km", 8: "km", 9: "km", 10: "s"}
+                        7: "km", 8: "km", 9: "km", 10: "s", 19: "km", 20: "km", 21: "km",
+                        22: "km/s", 23: "km/s", 24: "km/s"}
 
 
 def report_unit(param) -> str:

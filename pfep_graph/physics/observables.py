@@ -23,6 +23,20 @@ All partials are analytic: H = df/dx (1 x 6, launch-inertial state), G on
 the station location (1 x 3), the clock (1) and the bias (1). Rates follow
 from the gradient and Hessian of the position-type observable:
 f_dot = grad f . p_dot and d f_dot / dp = Hess f p_dot.
+
+``range_rate`` is the instantaneous two-way Doppler observable: the time
+derivative of the range with the station fixed on the rotating Earth, so the
+station's inertial velocity omega x r_s is in it (the line-of-sight rate is
+the vehicle's Earth-relative velocity projected on the line of sight); its
+partials have position and velocity columns.
+
+GNSS fixes (``FIX_KINDS``, :func:`observe_fix`) are 3-vectors from a
+receiver on the vehicle: ``gnss_position`` the ECEF position (m),
+``gnss_velocity`` the ECEF (Earth-relative) velocity (m/s), each with an
+optional receiver bias (ECEF, added) and time-tag error. A fix with its 3 x 3
+covariance C enters the estimators as three whitened scalar rows
+(:func:`whitening`: W C W^T = I), so the sequential filter and the factor
+graph process it through the same scalar-observation machinery.
 """
 from __future__ import annotations
 
@@ -59,6 +73,14 @@ KINDS = {
     "dircos_m_rate": (18, "m", True),
 }
 KIND_OF_TYPE = {v[0]: k for k, v in KINDS.items()}
+# GNSS fixes (3-vectors, ECEF) and the error types of their receiver biases (x, y, z)
+FIX_KINDS = ("gnss_position", "gnss_velocity")
+FIX_BIAS_TYPES = {"gnss_position": (19, 20, 21), "gnss_velocity": (22, 23, 24)}
+FIX_UNITS = {"gnss_position": "m", "gnss_velocity": "m/s"}
+# the observables a station or receiver can report (docs/schemas.md, flight v2)
+OBSERVABLES = ("range", "azimuth", "elevation", "range_rate") + FIX_KINDS
+# error type of the measurement bias of each scalar observable (Appendix A codes)
+BIAS_TYPE = {k: v[0] for k, v in KINDS.items()}
 ANGLE_KINDS = ("azimuth", "right_ascension")   # residuals wrapped to (-pi, pi]
 KIND_UNITS = {"range": "m", "range_rate": "m/s", "azimuth": "rad", "elevation": "rad",
               "azimuth_rate": "rad/s", "elevation_rate": "rad/s", "right_ascension": "rad",
@@ -291,10 +313,13 @@ def observe(kind: str, t_s, x_li, site: Site, frame: LaunchFrame, loc_err_m=None
             jacobians: bool = True, ecef_R_li=None) -> Observation:
     """Model value and partials of observations of ``kind`` from one station.
 
+    A GNSS kind (:data:`FIX_KINDS`) is forwarded to :func:`observe_fix`
+    (``site``, ``loc_err_m`` and ``gmst0_rad`` do not apply).
+
     Parameters
     ----------
     kind : str
-        One of :data:`KINDS`.
+        One of :data:`KINDS` (or :data:`FIX_KINDS`).
     t_s : array_like, shape (M,)
         Observation times (s from liftoff).
     x_li : array_like, shape (M, 6)
@@ -318,8 +343,12 @@ def observe(kind: str, t_s, x_li, site: Site, frame: LaunchFrame, loc_err_m=None
     ecef_R_li : array_like, shape (M, 3, 3), optional
         The rotation li -> ECEF at ``t_s`` (``frame.li_R_ecef(t_s)`` transposed), if known.
     """
+    if kind in FIX_KINDS:
+        return observe_fix(kind, t_s, x_li, frame, bias=bias, clock_s=clock_s,
+                           accel_li_m_s2=accel_li_m_s2, jacobians=jacobians, ecef_R_li=ecef_R_li)
     if kind not in KINDS:
-        raise ValueError(f"unknown observable {kind!r}; choose one of {', '.join(KINDS)}")
+        raise ValueError(f"unknown observable {kind!r}; choose one of {', '.join(KINDS)} "
+                         f"or {', '.join(FIX_KINDS)}")
     _, base, is_rate = KINDS[kind]
     t = np.atleast_1d(np.asarray(t_s, dtype=float))
     x = np.atleast_2d(np.asarray(x_li, dtype=float))
@@ -365,6 +394,119 @@ def observe(kind: str, t_s, x_li, site: Site, frame: LaunchFrame, loc_err_m=None
     hmat = _state_partials(base, obs_R_ecef, ecef_R_li, dy_dp, dy_dpd)
     g_loc = _location_partials(base, lat_t, h_t, m_rad, n_rad, a_enu, obs_R_ecef, p, pd, dy_dp, dy_dpd)
     return Observation(y=y, h=hmat, g_loc=g_loc, g_clock=ydot)
+
+
+@dataclass
+class FixObservation:
+    """Values and partials of M GNSS fixes (3-vectors, ECEF).
+
+    ``y`` (M, 3) model value (bias included); ``h`` (M, 3, 6) d y / d x_li;
+    ``g_bias`` (M, 3, 3) d y / d receiver bias (the identity); ``g_clock``
+    (M, 3) d y / d dt_clock (s), None for a velocity fix without the
+    vehicle's acceleration.
+    """
+
+    y: np.ndarray
+    h: np.ndarray
+    g_bias: np.ndarray
+    g_clock: np.ndarray
+
+
+def observe_fix(kind: str, t_s, x_li, frame: LaunchFrame, bias=None, clock_s=None,
+                accel_li_m_s2=None, jacobians: bool = True, ecef_R_li=None) -> FixObservation:
+    """Model value and partials of GNSS fixes of ``kind`` (a receiver on the vehicle).
+
+    Parameters
+    ----------
+    kind : str
+        ``"gnss_position"`` (ECEF position, m) or ``"gnss_velocity"`` (ECEF
+        velocity relative to the rotating Earth, m/s).
+    t_s : array_like, shape (M,)
+        Fix times (s from liftoff).
+    x_li : array_like, shape (M, 6)
+        Vehicle state (position m, inertial velocity m/s) in launch-inertial.
+    frame : LaunchFrame
+        Launch-inertial frame definition.
+    bias : array_like, shape (3,) or (M, 3), optional
+        Receiver bias in ECEF (m or m/s), added to the fix.
+    clock_s : float or array_like (M,), optional
+        Receiver time-tag error: the fix tagged t is the state at t + dt, to
+        first order (y + y_dot dt).
+    accel_li_m_s2 : array_like, shape (M, 3), optional
+        Vehicle acceleration (gravity + thrust) in li: the clock partial of a
+        velocity fix.
+    ecef_R_li : array_like, shape (M, 3, 3), optional
+        The rotation li -> ECEF at ``t_s``, if known.
+
+    Returns
+    -------
+    FixObservation
+    """
+    if kind not in FIX_KINDS:
+        raise ValueError(f"unknown GNSS fix kind {kind!r}; choose one of {', '.join(FIX_KINDS)}")
+    t = np.atleast_1d(np.asarray(t_s, dtype=float))
+    x = np.atleast_2d(np.asarray(x_li, dtype=float))
+    m = t.size
+    if x.shape != (m, 6):
+        raise ValueError(f"x_li must have shape ({m}, 6) to match t_s, got {x.shape}")
+    rot, r_e, v_e = _vehicle_ecef(t, x, frame, ecef_R_li)
+    w = OMEGA_EI_RAD_S
+    wx = np.array([[0.0, -w[2], 0.0], [w[2], 0.0, 0.0], [0.0, 0.0, 0.0]])
+    h = np.zeros((m, 3, 6))
+    if kind == "gnss_position":
+        y = r_e
+        ydot = v_e
+        h[:, :, :3] = rot
+    else:
+        y = v_e
+        h[:, :, :3] = -np.einsum("ij,mjk->mik", wx, rot)
+        h[:, :, 3:] = rot
+        ydot = None
+        if accel_li_m_s2 is not None:
+            a_li = np.atleast_2d(np.asarray(accel_li_m_s2, dtype=float))
+            ydot = (np.einsum("mij,mj->mi", rot, a_li) - 2.0 * np.cross(w, v_e)
+                    - np.cross(w, np.cross(w, r_e)))
+    if clock_s is not None:
+        if ydot is None:
+            raise ValueError(f"a clock error on {kind} needs accel_li_m_s2")
+        dt = np.broadcast_to(np.asarray(clock_s, dtype=float), (m,))
+        y = y + ydot * dt[:, None]
+        if jacobians:
+            if kind == "gnss_velocity":
+                raise ValueError("partials of gnss_velocity with a nonzero clock error need the "
+                                 "acceleration's partials; linearise at zero clock error")
+            # d(v_e dt)/d x = dt (d v_e / d x), the velocity fix's rows
+            h[:, :, :3] += dt[:, None, None] * -np.einsum("ij,mjk->mik", wx, rot)
+            h[:, :, 3:] += dt[:, None, None] * rot
+    if bias is not None:
+        y = y + np.broadcast_to(np.asarray(bias, dtype=float), (m, 3))
+    if not jacobians:
+        return FixObservation(y=y, h=None, g_bias=None, g_clock=ydot)
+    return FixObservation(y=y, h=h, g_bias=np.broadcast_to(np.eye(3), (m, 3, 3)).copy(), g_clock=ydot)
+
+
+def whitening(cov) -> np.ndarray:
+    """Whitening matrices W (M, 3, 3) of fix covariances ``cov`` (M, 3, 3):
+    W = L^-1 with cov = L L^T (lower Cholesky), so W cov W^T = I.
+
+    Raises ValueError naming the first fix whose covariance is not symmetric
+    positive definite.
+    """
+    c = np.asarray(cov, dtype=float)
+    if c.ndim == 2:
+        c = c[None]
+    if c.shape[1:] != (3, 3):
+        raise ValueError(f"fix covariances must have shape (M, 3, 3), got {c.shape}")
+    asym = np.abs(c - np.swapaxes(c, 1, 2)).max(axis=(1, 2)) > 1e-9 * np.abs(c).max(axis=(1, 2))
+    if np.any(asym):
+        raise ValueError(f"fix covariance {int(np.argmax(asym))} is not symmetric")
+    try:
+        low = np.linalg.cholesky(c)
+    except np.linalg.LinAlgError:
+        ev = np.linalg.eigvalsh(c).min(axis=1)
+        raise ValueError(f"fix covariance {int(np.argmax(ev <= 0))} is not positive definite "
+                         f"(smallest eigenvalue {ev.min():.3g})") from None
+    return np.linalg.inv(low)
 
 
 def visible(t_s, x_li, site: Site, frame: LaunchFrame, mask_rad: float, max_range_m: float):
