@@ -6,6 +6,8 @@
 * :func:`radar_factor`: one scalar range / azimuth / elevation / range-rate
   (or any :data:`pfep_graph.physics.observables.KINDS`) observation of state k with that
   station's measurement-bias and location keys; Jacobians H, G.
+* :func:`gnss_factor`: one GNSS position or velocity fix (ECEF 3-vector with its 3 x 3
+  covariance) of state k with the receiver's bias key.
 * :func:`bias_prior`: the prior of a bias block (unit sigma: every bias is
   scaled by its prior sigma inside the graph).
 * :func:`equivalent_observation_factor`: a unary observation of one bias
@@ -26,7 +28,8 @@ the factors sit above the physics and below the estimators that build graphs of 
 from .dynamics import platform_dynamics_factor
 from .noise import noise_free_model
 from .priors import bias_prior, equivalent_observation_factor, folded_prior_sigma, state_prior
+from .gnss import gnss_factor
 from .radar import radar_factor
 
-__all__ = ["platform_dynamics_factor", "radar_factor", "bias_prior", "state_prior",
+__all__ = ["platform_dynamics_factor", "radar_factor", "gnss_factor", "bias_prior", "state_prior",
            "equivalent_observation_factor", "folded_prior_sigma", "noise_free_model"]

@@ -13,7 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import CaseError
 from ..model.cases import Case, stations_for
+from ..model.gnss import fix_schedule, receiver_params
 from ..model.parameters import (
     SIGMA_CONVENTION_FACTOR,
     coefficient_scale,
@@ -24,7 +26,7 @@ from ..model.parameters import (
 )
 from ..model.tracking_schedule import epoch_grid, schedule, station_site
 from ..physics.dynamics import propagate_spans
-from ..physics.observables import KINDS, observe
+from ..physics.observables import KINDS, observe, observe_fix, whitening
 
 MAX_G = 5   # own bias + 3 location errors + clock
 
@@ -39,6 +41,12 @@ class LinearSystem:
     ``obs_epoch[m]`` (processing order), rows ``obs_h`` (M, 6) on the state
     and sparse ``obs_g_idx`` / ``obs_g_val`` (M, 5) on the tracking
     parameters (index into the tracking block; -1 = none), variance ``obs_r``.
+
+    A GNSS fix (kind ``gnss_position`` / ``gnss_velocity``, station = the
+    receiver's number) is three consecutive whitened rows: ``obs_w`` (M, 3)
+    holds row c of the fix's whitening matrix W (W C W^T = I) for those rows
+    (zeros on scalar rows; None when there is no fix), their ``obs_h`` is
+    W H, their bias columns W and their variance 1.
     """
 
     case: Case
@@ -61,6 +69,7 @@ class LinearSystem:
     obs_r: np.ndarray
     g_sensitive_scale: float = 1.0
     coef_scale: np.ndarray | None = None   # (n_guidance,) effective sensitivity multipliers
+    obs_w: np.ndarray | None = None        # (M, 3) whitening rows of GNSS fix rows
 
     @property
     def n_epochs(self) -> int:
@@ -150,29 +159,70 @@ def fill_bias_columns(g_idx, g_val, sel, station: int, kind: str, ob, trk_index)
     return own
 
 
-def assemble(case: Case, nom, g_scale: float, epochs=None) -> LinearSystem:
-    """Linearise a case at the nominal ascent, with the coefficients of the
-    g-sensitive sources scaled by ``g_scale`` (:func:`.linearize.build`
-    resolves the case's own scale).
+def fill_fix_columns(g_idx, g_val, sel, receiver: int, kind: str, w_rows, g_clock, trk_index) -> int:
+    """Bias columns of the whitened rows ``sel`` of GNSS fixes of one receiver: slots 0-2
+    the receiver bias (x, y, z; partial ``w_rows`` (n, 3), the whitening rows), slot 4 its
+    clock (``w_rows . g_clock``), each only if the case has that code. Returns the code of
+    the x bias."""
+    from ..physics.observables import FIX_BIAS_TYPES
 
-    ``epochs`` (optional) are the nominal-grid indices of the epochs (default:
-    every 1 / rate_hz from liftoff, and the end).
-    """
-    params = tuple(guidance_prior_sigmas(case)) + tuple(tracking_params(case))
-    ep = epoch_grid(nom, case.rate_hz) if epochs is None else np.asarray(epochs)
-    programs = tuple(case.guidance)
-    coef = coefficient_scale(case, g_scale)
-    psd = process_noise_psd(case)
-    x0 = nom.x_li[ep[:-1]]
-    _, phi, phi_u, q = propagate_spans(x0, nom.telemetry, ep[:-1], ep[1:], nom.pole_li,
-                                       programs=programs, psd_m2_s3=psd, coef_scale=coef)
-    conv = SIGMA_CONVENTION_FACTOR[case.sigma_convention]
-    p0 = initial_state_covariance(case)
-    stations = stations_for(case)
-    sch = schedule(nom, stations, case.rate_hz, case.observables, case.elevation_mask_deg,
-                   epochs=ep)
+    codes = [100 * receiver + et for et in FIX_BIAS_TYPES[kind]]
+    for j, c in enumerate(codes):
+        if c in trk_index:
+            g_idx[sel, j] = trk_index[c]
+            g_val[sel, j] = w_rows[:, j]
+    c = 100 * receiver + 10
+    if c in trk_index and g_clock is not None:
+        g_idx[sel, 4] = trk_index[c]
+        g_val[sel, 4] = np.sum(w_rows * g_clock, axis=1)
+    return codes[0]
+
+
+def whitened_fix_rows(fix, w):
+    """Whitened rows of F fixes: ``fix`` a :class:`FixObservation` with partials, ``w``
+    (F, 3, 3) whitening matrices. Returns (h (3F, 6), w_rows (3F, 3), g_clock (3F, 3) or
+    None), rows ordered fix by fix, component 0, 1, 2."""
+    h = np.einsum("fij,fjk->fik", w, fix.h).reshape(-1, 6)
+    w_rows = w.reshape(-1, 3)
+    g_clock = None if fix.g_clock is None else np.repeat(fix.g_clock, 3, axis=0)
+    return h, w_rows, g_clock
+
+
+def _fix_rows(receivers, nom, ep, sigma_factor: float, trk_index: dict):
+    """The GNSS fixes of ``receivers`` at epochs ``ep`` as whitened scalar rows:
+    (t, epoch, receiver, kinds, h, g_idx, g_val, code, r, w_rows)."""
+    fs = fix_schedule(nom, receivers, ep)
+    n = 3 * len(fs)
+    h = np.zeros((n, 6))
+    g_idx = -np.ones((n, MAX_G), dtype=int)
+    g_val = np.zeros((n, MAX_G))
+    code = np.zeros(n, dtype=int)
+    w_all = np.zeros((n, 3))
+    kinds = np.array(fs.kind, dtype=object)
+    for rc in receivers:
+        for kind in rc.kinds:
+            sel = np.nonzero((fs.receiver == rc.number) & (kinds == kind))[0]
+            if sel.size == 0:
+                continue
+            ob = observe_fix(kind, fs.t_s[sel], nom.x_li[fs.sample[sel]], nom.frame)
+            w = whitening(fs.cov[sel] * sigma_factor**2)
+            rows = (3 * sel[:, None] + np.arange(3)[None]).reshape(-1)
+            h[rows], w_all[rows], gc = whitened_fix_rows(ob, w)
+            code[rows] = fill_fix_columns(g_idx, g_val, rows, int(rc.number), kind, w_all[rows], gc,
+                                          trk_index)
+    rep = lambda a: np.repeat(np.asarray(a), 3)  # noqa: E731
+    return (rep(fs.t_s), rep(fs.epoch), rep(fs.receiver), tuple(np.repeat(np.array(fs.kind, dtype=object), 3)),
+            h, g_idx, g_val, code, np.ones(n), w_all)
+
+
+def _radar_rows(case, nom, stations, ep, trk_index):
+    """The scheduled radar observations: (schedule, h, g_idx, g_val, code)."""
+    try:
+        sch = schedule(nom, stations, case.rate_hz, case.observables, case.elevation_mask_deg,
+                       epochs=ep)
+    except ValueError as exc:
+        raise CaseError(f"case {case.name!r}: {exc}") from None
     m = len(sch)
-    trk_index = {p.id: i for i, p in enumerate(q for q in params if q.kind == "tracking")}
     obs_h = np.zeros((m, 6))
     g_idx = -np.ones((m, MAX_G), dtype=int)
     g_val = np.zeros((m, MAX_G))
@@ -187,13 +237,57 @@ def assemble(case: Case, nom, g_scale: float, epochs=None) -> LinearSystem:
             ob = observe(kind, sch.t_s[sel], nom.x_li[sch.sample[sel]], site, nom.frame)
             obs_h[sel] = ob.h
             code[sel] = fill_bias_columns(g_idx, g_val, sel, st.number, kind, ob, trk_index)
-    rand_f = conv * case.tracking_sigma_factor * case.random_sigma_factor
+    return sch, obs_h, g_idx, g_val, code
+
+
+def assemble(case: Case, nom, g_scale: float, epochs=None, stations=None,
+             receivers=()) -> LinearSystem:
+    """Linearise a case at the nominal ascent, with the coefficients of the
+    g-sensitive sources scaled by ``g_scale`` (:func:`.linearize.build`
+    resolves the case's own scale).
+
+    ``epochs`` (optional) are the nominal-grid indices of the epochs (default:
+    every 1 / rate_hz from liftoff, and the end). ``stations`` (optional)
+    replace the case's bundled radars (station objects as
+    :func:`.model.tracking_schedule.schedule` takes, e.g. a mission's, which may
+    report range rate); ``receivers`` (:class:`.model.gnss.GnssReceiver`) add GNSS
+    fixes and their bias parameters (after the case's tracking codes).
+    """
+    stations = stations_for(case) if stations is None else tuple(stations)
+    clash = {int(s.number) for s in stations} & {int(r.number) for r in receivers}
+    if clash:
+        raise CaseError(f"case {case.name!r}: number(s) {sorted(clash)} name both a station and a "
+                        "GNSS receiver; give each receiver a number of its own")
+    conv = SIGMA_CONVENTION_FACTOR[case.sigma_convention]
+    trk_factor = conv * case.tracking_sigma_factor
+    params = (tuple(guidance_prior_sigmas(case)) + tuple(tracking_params(case, stations))
+              + tuple(receiver_params(receivers, trk_factor)))
+    ep = epoch_grid(nom, case.rate_hz) if epochs is None else np.asarray(epochs)
+    programs = tuple(case.guidance)
+    coef = coefficient_scale(case, g_scale)
+    psd = process_noise_psd(case)
+    x0 = nom.x_li[ep[:-1]]
+    _, phi, phi_u, q = propagate_spans(x0, nom.telemetry, ep[:-1], ep[1:], nom.pole_li,
+                                       programs=programs, psd_m2_s3=psd, coef_scale=coef)
+    p0 = initial_state_covariance(case)
+    trk_index = {p.id: i for i, p in enumerate(q for q in params if q.kind == "tracking")}
+    sch, obs_h, g_idx, g_val, code = _radar_rows(case, nom, stations, ep, trk_index)
+    rand_f = trk_factor * case.random_sigma_factor
     obs_r = (sch.sigma * rand_f) ** 2
+    cols = [sch.t_s, sch.epoch, sch.station, tuple(sch.kind), obs_h, g_idx, g_val, code, obs_r]
+    obs_w = None
+    if receivers:
+        fx = _fix_rows(receivers, nom, ep, rand_f, trk_index)
+        order = np.argsort(np.concatenate([sch.t_s, fx[0]]), kind="stable")
+        cols = [np.concatenate([a, b])[order] if not isinstance(a, tuple)
+                else tuple(np.array(a + b, dtype=object)[order]) for a, b in zip(cols, fx[:9])]
+        obs_w = np.concatenate([np.zeros((len(sch), 3)), fx[9]])[order]
+    t_o, ep_o, st_o, kind_o, obs_h, g_idx, g_val, code, obs_r = cols
     return LinearSystem(case=case, t_epoch=nom.t_s[ep], epoch_sample=ep, x_nom=nom.x_li[ep],
-                        params=params, phi=phi, phi_u=phi_u, q=q, p0_x=p0, obs_t=sch.t_s,
-                        obs_epoch=sch.epoch, obs_station=sch.station, obs_kind=sch.kind,
+                        params=params, phi=phi, phi_u=phi_u, q=q, p0_x=p0, obs_t=t_o,
+                        obs_epoch=ep_o, obs_station=st_o, obs_kind=tuple(str(k) for k in kind_o),
                         obs_code=code, obs_h=obs_h, obs_g_idx=g_idx, obs_g_val=g_val, obs_r=obs_r,
-                        g_sensitive_scale=g_scale, coef_scale=coef)
+                        g_sensitive_scale=g_scale, coef_scale=coef, obs_w=obs_w)
 
 
 # ---------------------------------------------------------------------------

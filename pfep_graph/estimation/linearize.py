@@ -21,9 +21,11 @@ SCHEMA = "linear_system"
 SCHEMA_VERSION = 1
 
 
-def build(case: Case, nom, epochs=None) -> LinearSystem:
-    """Linearise a case at the nominal ascent."""
-    return assemble(case, nom, resolve_g_scale(case, nom), epochs)
+def build(case: Case, nom, epochs=None, stations=None, receivers=()) -> LinearSystem:
+    """Linearise a case at the nominal ascent (``stations``, ``receivers``: see
+    :func:`.linear_system.assemble`)."""
+    return assemble(case, nom, resolve_g_scale(case, nom), epochs, stations=stations,
+                    receivers=receivers)
 
 
 def write(ls: LinearSystem, path) -> None:

@@ -139,7 +139,7 @@ def validate(c: Case) -> None:
             raise CaseError(f"{where}: tracking: {exc}") from None
         if st not in ALL_STATIONS:
             raise CaseError(f"{where}: tracking code {code}: unknown station {st}; stations are 1-9")
-        if et not in (1, 3, 4, 7, 8, 9, 10):
+        if et not in (1, 2, 3, 4, 7, 8, 9, 10):
             raise CaseError(f"{where}: tracking code {code}: error type {et:02d} "
                             f"({ERROR_TYPES[et]}) has no bias sigma in Table 5-2")
     if len(set(c.tracking)) != len(c.tracking):
@@ -177,9 +177,10 @@ def validate(c: Case) -> None:
     for k in c.observables:
         if k not in KINDS:
             raise CaseError(f"{where}: observable {k!r} unknown; choose from {', '.join(KINDS)}")
-        if k not in DEFAULT_KINDS:
+        if k not in DEFAULT_KINDS + ("range_rate",):
             raise CaseError(f"{where}: observable {k!r}: Table 5-2 gives random errors only for "
-                            "range, azimuth and elevation")
+                            "range, azimuth and elevation (range_rate: for stations that give "
+                            "its sigma, a mission's)")
     if not c.observables:
         raise CaseError(f"{where}: observables is empty")
     if c.sigma_convention not in ("report", "physical"):

@@ -19,6 +19,7 @@ from ..data.report_tables import (
     split_code,
     station_by_number,
 )
+from ..errors import CaseError
 from .cases import Case
 
 SIGMA_CONVENTION_FACTOR = {"report": 1.0, "physical": 1.0 / 3.0}
@@ -64,13 +65,20 @@ def coefficient_scale(case: Case, g_scale: float) -> np.ndarray:
     return np.array([g_scale if srcs[p].g_sensitive else 1.0 for p in case.guidance])
 
 
-def tracking_params(case: Case):
+def tracking_params(case: Case, stations=None):
+    """Tracking parameters of the case's codes; ``stations`` (optional, station objects
+    with ``number``, ``label`` and ``bias_sigma(error_type)``) replace the bundled radars
+    of those numbers (a mission's network)."""
     conv = SIGMA_CONVENTION_FACTOR[case.sigma_convention]
+    own = {int(s.number): s for s in (stations or ())}
     out = []
     for code in case.tracking:
         st, et = split_code(code)
-        s = station_by_number(st)
-        sig = s.bias_sigma(et) * conv * case.tracking_sigma_factor
+        s = own[st] if st in own else station_by_number(st)
+        try:
+            sig = s.bias_sigma(et) * conv * case.tracking_sigma_factor
+        except KeyError as exc:
+            raise CaseError(f"case {case.name!r}: tracking code {code}: {exc.args[0]}") from None
         if sig <= 0.0:
             raise ValueError(f"tracking code {code}: Table 5-2 sigma is zero; leave it out of the case")
         out.append(Param(code, "tracking", f"{s.label} {ERROR_TYPES[et]}", sig,

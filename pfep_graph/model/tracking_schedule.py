@@ -29,7 +29,12 @@ def station_site(st) -> Site:
 
 
 def random_sigma(st, kind: str) -> float:
-    """White-noise sigma (SI) of a radar's observable (Table 5-2)."""
+    """White-noise sigma (SI) of a radar's observable: the station's own
+    ``random_sigma(kind)`` when it has one (a mission's station, which may report
+    range rate), else Table 5-2 (range, azimuth, elevation)."""
+    own = getattr(st, "random_sigma", None)
+    if callable(own):
+        return float(own(kind))
     if kind == "range":
         return st.random_range_m
     if kind == "azimuth":
@@ -101,11 +106,19 @@ class Schedule:
         return self.t_s.size
 
 
+def station_kinds(st, kinds) -> tuple:
+    """The observables a station reports: its own ``observables`` (a mission's
+    station) among ``kinds``, else ``kinds``."""
+    own = getattr(st, "observables", None)
+    return tuple(kinds) if own is None else tuple(k for k in kinds if k in own)
+
+
 def schedule(nom, stations, rate_hz: float = 1.0, kinds=DEFAULT_KINDS,
              mask_deg: float = ELEVATION_MASK_DEG, epochs=None,
              t_min_s: float = 0.0, t_max_s: float | None = None) -> Schedule:
     """Observation schedule: every epoch (except liftoff and a final epoch off
-    the rate grid) at which a station sees the vehicle, ``kinds`` each."""
+    the rate grid) at which a station sees the vehicle, ``kinds`` each (those
+    of ``kinds`` the station reports, :func:`station_kinds`)."""
     for k in kinds:
         if k not in KINDS:
             raise ValueError(f"unknown observable {k!r}; choose from {', '.join(KINDS)}")
@@ -121,7 +134,7 @@ def schedule(nom, stations, rate_hz: float = 1.0, kinds=DEFAULT_KINDS,
             continue
         for i, st in enumerate(stations):
             if vis[i, j]:
-                for kind in kinds:
+                for kind in station_kinds(st, kinds):
                     rows.append((t, j, k, st.number, kind, random_sigma(st, kind)))
     if not rows:
         return Schedule(np.zeros(0), np.zeros(0, int), np.zeros(0, int), np.zeros(0, int), (), np.zeros(0))

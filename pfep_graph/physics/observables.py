@@ -313,13 +313,10 @@ def observe(kind: str, t_s, x_li, site: Site, frame: LaunchFrame, loc_err_m=None
             jacobians: bool = True, ecef_R_li=None) -> Observation:
     """Model value and partials of observations of ``kind`` from one station.
 
-    A GNSS kind (:data:`FIX_KINDS`) is forwarded to :func:`observe_fix`
-    (``site``, ``loc_err_m`` and ``gmst0_rad`` do not apply).
-
     Parameters
     ----------
     kind : str
-        One of :data:`KINDS` (or :data:`FIX_KINDS`).
+        One of :data:`KINDS`; a GNSS kind (:data:`FIX_KINDS`) goes to :func:`observe_fix`.
     t_s : array_like, shape (M,)
         Observation times (s from liftoff).
     x_li : array_like, shape (M, 6)
@@ -336,19 +333,16 @@ def observe(kind: str, t_s, x_li, site: Site, frame: LaunchFrame, loc_err_m=None
         Station clock error: the observation tagged t is taken at t + dt.
         Applied to first order (f + f_dot dt), as the linearised model does.
     accel_li_m_s2 : array_like, shape (M, 3), optional
-        Vehicle acceleration (gravity + thrust) in li; needed only for the
-        clock partial of rate observables.
+        Vehicle acceleration in li; for the clock partial of rate observables.
     gmst0_rad : float
         Right ascension of the Greenwich meridian at liftoff.
     ecef_R_li : array_like, shape (M, 3, 3), optional
-        The rotation li -> ECEF at ``t_s`` (``frame.li_R_ecef(t_s)`` transposed), if known.
+        The rotation li -> ECEF at ``t_s``, if known.
     """
     if kind in FIX_KINDS:
-        return observe_fix(kind, t_s, x_li, frame, bias=bias, clock_s=clock_s,
-                           accel_li_m_s2=accel_li_m_s2, jacobians=jacobians, ecef_R_li=ecef_R_li)
+        return observe_fix(kind, t_s, x_li, frame, bias, clock_s, accel_li_m_s2, jacobians, ecef_R_li)
     if kind not in KINDS:
-        raise ValueError(f"unknown observable {kind!r}; choose one of {', '.join(KINDS)} "
-                         f"or {', '.join(FIX_KINDS)}")
+        raise ValueError(f"unknown observable {kind!r}; choose one of {', '.join((*KINDS, *FIX_KINDS))}")
     _, base, is_rate = KINDS[kind]
     t = np.atleast_1d(np.asarray(t_s, dtype=float))
     x = np.atleast_2d(np.asarray(x_li, dtype=float))

@@ -9,7 +9,7 @@ from factors.noise import noise_free_model
 
 from ...data.report_tables import station_by_number
 from ...model.tracking_schedule import station_site
-from ...physics.observables import KINDS, observe
+from ...physics.observables import FIX_BIAS_TYPES, FIX_KINDS, KINDS, observe, observe_fix
 from ..linear_system import LinearSystem
 from .keys import KeyLayout, X
 
@@ -58,6 +58,10 @@ def build_nonlinear_graph(ls: LinearSystem, nom, layout: KeyLayout | None = None
             slot[p.id] = (blk.key, j, sig[i])
     for m in range(ls.obs_t.size):
         kind = ls.obs_kind[m]
+        if kind in FIX_KINDS:
+            if _first_fix_row(ls, m):
+                graph.add(_fix_factor(ls, nom, m, slot, measured))
+            continue
         stn = int(ls.obs_station[m])
         st = station_by_number(stn)
         et = KINDS[kind][0]
@@ -77,3 +81,33 @@ def build_nonlinear_graph(ls: LinearSystem, nom, layout: KeyLayout | None = None
         graph.add(factors.radar_factor(kind, X(e), float(ls.obs_t[m]), y, float(np.sqrt(ls.obs_r[m])),
                                        site, nom.frame, bias=bias, location=location, clock=clock))
     return graph, values
+
+
+def _first_fix_row(ls: LinearSystem, m: int) -> bool:
+    """Row m starts a GNSS fix: its whitening row is row 0 of W = L^-1 (lower triangular
+    with a positive diagonal, so row c has its last nonzero entry in column c); the fix's
+    three rows are consecutive."""
+    return int(np.max(np.nonzero(ls.obs_w[m])[0])) == 0
+
+
+def _fix_factor(ls: LinearSystem, nom, m: int, slot: dict, measured):
+    """The public GNSS factor of the fix whose whitened rows are m, m+1, m+2."""
+    kind = ls.obs_kind[m]
+    rcv = int(ls.obs_station[m])
+    w = ls.obs_w[m:m + 3]
+    cov = np.linalg.inv(w.T @ w)
+    e = int(ls.obs_epoch[m])
+    if measured is None:
+        y = observe_fix(kind, ls.obs_t[m:m + 1], ls.x_nom[e:e + 1], nom.frame, jacobians=False).y[0]
+    else:
+        y = np.linalg.solve(w, np.asarray(measured[m:m + 3], dtype=float))
+    specs = [slot.get(100 * rcv + et) for et in FIX_BIAS_TYPES[kind]]
+    bias = None
+    if any(s is not None for s in specs):
+        keys = {s[0] for s in specs if s is not None}
+        if len(keys) != 1:
+            raise ValueError(f"receiver {rcv}: its {kind} biases sit in more than one block")
+        bias = (keys.pop(), tuple(None if s is None else s[1] for s in specs),
+                tuple(1.0 if s is None else s[2] for s in specs))
+    return factors.gnss_factor(kind, X(e), float(ls.obs_t[m]), y, cov, nom.frame, bias=bias,
+                               clock=slot.get(100 * rcv + 10))
