@@ -53,7 +53,9 @@ def good(tmp_path_factory) -> Good:
     d = tmp_path_factory.mktemp("good")
     fl = simulate.simulate(seed=0)
     h5 = d / "good_flight.h5"
-    flight.write(fl, h5)
+    # the version 1 layout (station numbers), which the edits below address; version 2
+    # (station identifiers, GNSS) has its own cases in tests/test_flight_v2.py
+    flight.write(fl, h5, version=1)
     tdm = d / "good_tracking.tdm"
     interchange.flight_to_tdm(fl, tdm)
     return Good(h5=h5, tdm=tdm)

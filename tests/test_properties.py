@@ -40,7 +40,7 @@ def _base_flight():
 
     with tempfile.TemporaryDirectory() as d:
         p = Path(d) / "base.h5"
-        flight.write(simulate.simulate(seed=0), p)
+        flight.write(simulate.simulate(seed=0), p, version=1)   # the layout _UNITS names
         return flight.read_file(p), p.read_bytes()
 
 

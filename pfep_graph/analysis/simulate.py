@@ -17,7 +17,13 @@
 4. Radar data from the true trajectory: each station at its true location
    (catalogue + location error) with its true biases, white noise of the
    Table 5-2 random sigmas, visibility (mask, range), random dropouts and
-   optional gross outliers.
+   optional gross outliers. A station that reports other observables (a
+   mission's, with ``observables`` and ``random_sigma(kind)``) gives those,
+   range rate included; the bundled radars give range, azimuth and elevation.
+5. GNSS fixes (``receivers``, :class:`pfep_graph.model.gnss.GnssReceiver`): the
+   true ECEF position / velocity at every fix time with the receiver's true bias
+   and correlated noise drawn from the fix covariance (drawn after everything
+   else, so a flight without receivers is the same as before).
 
 The true trajectory is integrated with the same discrete dynamics the
 estimator uses (constant sensed acceleration over each 0.1 s interval), so
@@ -30,14 +36,15 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..data.flight import RADAR_KINDS, Flight
+from ..data.flight import Flight, GnssFixes
 from ..data.report_tables import load_stations, split_code
 from ..model.cases import Case, get_case
 from ..model.parameters import SIGMA_CONVENTION_FACTOR, guidance_prior_sigmas, tracking_params
-from ..model.tracking_schedule import epoch_grid, random_sigma
+from ..model.gnss import fix_covariance_ecef
+from ..model.tracking_schedule import DEFAULT_KINDS, epoch_grid, random_sigma
 from ..physics.constants import AS512_LIFTOFF_UTC
 from ..physics.dynamics import Telemetry, integrate_telemetry, stage_corrections
-from ..physics.observables import KINDS, Site, observe
+from ..physics.observables import KINDS, Site, observe, observe_fix
 
 PIGA_QUANTUM_M_S = 0.05            # velocity pulse weight [A] (docs/references.md, platform facts)
 THRUST_DISPERSION = 0.005          # 1-sigma relative thrust error per propulsion phase [A]
@@ -61,9 +68,9 @@ class SimulationOptions:
     telemetry_rate_hz: float = 10.0      # must divide the 10 Hz grid: 10, 5, 2, 1
 
 
-def _draw_truth(case: Case, rng, malfunction):
+def _draw_truth(case: Case, rng, malfunction, stations=None):
     g = guidance_prior_sigmas(case)
-    t = tracking_params(case)
+    t = tracking_params(case, stations)
     e = np.array([rng.normal(0.0, p.sigma) for p in g])
     if malfunction is not None:
         prog, factor = malfunction
@@ -121,6 +128,8 @@ def _true_tracking_errors(t, w, stations):
     bias_true = {}
     for p, val in zip(t, w):
         st, et = split_code(p.id)
+        if st not in stations:        # a case's code of a station the network does not have
+            continue
         if et in (7, 8, 9):
             loc_true[st][et - 7] = val
         else:
@@ -156,7 +165,7 @@ def _radar_rows(nom, case: Case, opts: SimulationOptions, rng, stations, x_true,
         kk = k_obs[vis]
         if kk.size == 0:
             continue
-        for kind in RADAR_KINDS:
+        for kind in _station_observables(st):
             et = KINDS[kind][0]
             y = observe(kind, ts[kk], x_true[kk], site, nom.frame, loc_err_m=loc_true[num],
                         bias=bias_true.get((num, et), 0.0), clock_s=bias_true.get((num, 10)),
@@ -173,6 +182,50 @@ def _radar_rows(nom, case: Case, opts: SimulationOptions, rng, stations, x_true,
     return rows_t, rows_s, rows_k, rows_v, rows_sig
 
 
+def _station_observables(st) -> tuple:
+    """The scalar observables a station reports: its own ``observables`` (a mission's
+    station), else range, azimuth and elevation (the bundled radars)."""
+    own = getattr(st, "observables", None)
+    return DEFAULT_KINDS if own is None else tuple(k for k in own if k in KINDS)
+
+
+def _gnss_fixes(nom, receivers, rng, x_true, tel_idx, noise_factor: float, bias_factor: float):
+    """GNSS fixes of the true trajectory: (GnssFixes or None, truth codes, truth biases).
+    Fixes at the telemetry samples on each receiver's cadence (and the radar's), after
+    liftoff; each receiver's bias drawn from its prior sigma."""
+    ts = nom.telemetry.t_s
+    t_rows, r_rows, k_rows, v_rows, c_rows, codes, biases = [], [], [], [], [], [], []
+    for rc in receivers:
+        period = 1.0 / rc.rate_hz
+        kk = np.array([k for k in tel_idx[1:] if abs(ts[k] / period - round(ts[k] / period)) < 1e-6])
+        for kind in rc.kinds:
+            b = np.zeros(3)
+            sig_b = rc.bias_sigma(kind) * bias_factor
+            if sig_b > 0:
+                b = rng.normal(0.0, sig_b, 3)
+                codes.extend(rc.bias_codes(kind))
+                biases.extend(b)
+            if kk.size == 0:
+                continue
+            y = observe_fix(kind, ts[kk], x_true[kk], nom.frame, bias=b, jacobians=False).y
+            r_e = observe_fix("gnss_position", ts[kk], x_true[kk], nom.frame, jacobians=False).y
+            cov = fix_covariance_ecef(r_e, rc.sigma_enu(kind) * noise_factor)
+            y = y + np.einsum("fij,fj->fi", np.linalg.cholesky(cov), rng.normal(size=(kk.size, 3)))
+            t_rows.append(ts[kk])
+            r_rows.append(np.full(kk.size, int(rc.number)))
+            k_rows.append(np.full(kk.size, kind, dtype=object))
+            v_rows.append(y)
+            c_rows.append(cov)
+    if not t_rows:
+        return None, codes, biases
+    t = np.concatenate(t_rows)
+    r = np.concatenate(r_rows)
+    order = np.lexsort((r, t))
+    fx = GnssFixes(t[order], r[order], np.array([str(k) for k in np.concatenate(k_rows)[order]]),
+                   np.concatenate(v_rows)[order], np.concatenate(c_rows)[order])
+    return fx, codes, biases
+
+
 def _add_outliers(rng, opts: SimulationOptions, rt, rk, rv, rsig) -> None:
     """Gross outliers (a fraction of the measurements, about ``outlier_sigma``
     random sigmas), in place on ``rv``."""
@@ -185,18 +238,21 @@ def _add_outliers(rng, opts: SimulationOptions, rt, rk, rv, rsig) -> None:
 
 
 def simulate(opts: SimulationOptions | None = None, nom=None, errors: dict | None = None,
-             **kw) -> Flight:
+             stations=None, receivers=(), **kw) -> Flight:
     """Simulate one flight (keywords override ``opts`` fields).
 
     ``errors`` optionally sets true values (SI) by program number / tracking
-    code; the others are drawn.
+    code; the others are drawn. ``stations`` (optional) replace the case's
+    bundled radars (a mission's station objects, with ``number``, ``ident``,
+    ``name``, position, ``max_range_m``, ``observables``, ``random_sigma(kind)``
+    and ``bias_sigma(error type)``); ``receivers`` add GNSS fixes.
     """
     from ..data import nominal as nominal_mod
     opts = replace(opts or SimulationOptions(), **kw)
     nom = nom or nominal_mod.load()
     rng = np.random.default_rng(opts.seed)
     case = get_case(opts.case)
-    g, e, t, w = _draw_truth(case, rng, opts.malfunction)
+    g, e, t, w = _draw_truth(case, rng, opts.malfunction, stations)
     if errors:
         for i, p in enumerate(g):
             if p.id in errors:
@@ -209,7 +265,8 @@ def simulate(opts: SimulationOptions | None = None, nom=None, errors: dict | Non
     tel_true, x_true, disp = _true_flight(nom, rng, opts.thrust_dispersion)
     tel_idx, dv_tel = _platform_telemetry(nom, tel_true, programs, e, opts)
     # radar
-    stations = {s.number: s for s in load_stations() if s.number in case.stations}
+    stations = ({s.number: s for s in load_stations() if s.number in case.stations} if stations is None
+                else {int(s.number): s for s in stations})
     loc_true, bias_true = _true_tracking_errors(t, w, stations)
     rows_t, rows_s, rows_k, rows_v, rows_sig = _radar_rows(nom, case, opts, rng, stations, x_true,
                                                            tel_idx, loc_true, bias_true)
@@ -224,9 +281,14 @@ def simulate(opts: SimulationOptions | None = None, nom=None, errors: dict | Non
     rsig = np.concatenate(rows_sig)
     _add_outliers(rng, opts, rt, rk, rv, rsig)
     order = np.lexsort((rs, rt))
-    truth = {"x_li": x_true[tel_idx], "guidance_program": np.array(programs),
-             "guidance_error": e, "tracking_code": np.array([p.id for p in t]),
-             "tracking_bias": w, "thrust_dispersion": disp}
+    conv = SIGMA_CONVENTION_FACTOR[case.sigma_convention]
+    trk_f = conv * case.tracking_sigma_factor
+    gnss, g_codes, g_bias = _gnss_fixes(nom, receivers, rng, x_true, tel_idx,
+                                        trk_f * case.random_sigma_factor, trk_f)
+    here = np.array([split_code(p.id)[0] in stations for p in t], dtype=bool)
+    truth = {"x_li": x_true[tel_idx], "guidance_program": np.array(programs), "guidance_error": e,
+             "tracking_code": np.array([p.id for p, h in zip(t, here) if h] + list(g_codes), dtype=np.int64),
+             "tracking_bias": np.concatenate([w[here], g_bias]), "thrust_dispersion": disp}
     attrs = {"description": f"pfep-graph simulated flight, seed {opts.seed}, case {case.name}",
              "seed": int(opts.seed), "epoch0_utc": AS512_LIFTOFF_UTC}
     if opts.malfunction is not None:
@@ -235,4 +297,7 @@ def simulate(opts: SimulationOptions | None = None, nom=None, errors: dict | Non
                   radar_station=rs[order], radar_kind=np.array([str(k) for k in rk[order]]),
                   radar_value=rv[order], radar_sigma=rsig[order],
                   stations={n: (s.lat_rad, s.lon_rad, s.h_m) for n, s in stations.items()},
-                  quantum_m_s=opts.quantum_m_s, truth=truth, attrs=attrs)
+                  quantum_m_s=opts.quantum_m_s, truth=truth, attrs=attrs,
+                  station_ids={n: s.ident for n, s in stations.items()},
+                  station_names={n: getattr(s, "label", s.ident) for n, s in stations.items()},
+                  receivers={int(r.number): (r.ident, r.name or r.ident) for r in receivers}, gnss=gnss)

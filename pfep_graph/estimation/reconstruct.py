@@ -31,6 +31,12 @@ The estimation model comes from the case; a ``tracking_model = "data"`` case
 (the default ``reconstruction``) takes its tracking parameters from the
 flight's data (:mod:`pfep_graph.model.data_model`).
 
+GNSS fixes enter as three whitened scalar rows each (:func:`.data.flight.with_fix_rows`:
+value (W y)_c, sigma 1, model W (f(x) + b)); their residuals are whitened too. A
+receiver's position / velocity biases are estimated when ``receivers`` give their prior
+sigmas (:class:`pfep_graph.model.gnss.GnssReceiver`, matched to the flight's receivers by
+identifier).
+
 Outputs (:class:`Reconstruction`): best-estimate trajectory with its
 covariance, each source's and bias's estimate and sigma, normalised
 residuals per station and observable, the chi-square of the fit,
@@ -43,18 +49,34 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..data.flight import ON_GRID_TOLERANCE_S, Flight
+from ..data.flight import ON_GRID_TOLERANCE_S, Flight, with_fix_rows
 from ..data.report_tables import station_by_number
 from ..errors import ConvergenceError, InputError
 from ..model.cases import Case, get_case
 from ..model.data_model import estimation_model, observed_channels, tracking_from_data
-from ..model.parameters import coefficient_scale, initial_state_covariance, process_noise_psd, tracking_params
+from ..model.gnss import receiver_params
+from ..model.parameters import (
+    SIGMA_CONVENTION_FACTOR,
+    coefficient_scale,
+    initial_state_covariance,
+    process_noise_psd,
+    tracking_params,
+)
 from ..physics.dynamics import integrate_telemetry, propagate_spans
-from ..physics.observables import ANGLE_KINDS, KINDS, Site, observe, wrap_angle
+from ..physics.observables import (
+    ANGLE_KINDS,
+    FIX_BIAS_TYPES,
+    FIX_KINDS,
+    KINDS,
+    Site,
+    observe,
+    observe_fix,
+    wrap_angle,
+)
 from . import adequacy, graph
 from .discretisation import piecewise_constant_floor
 from .g_sensitive_scale import resolve_g_scale
-from .linear_system import MAX_G, LinearSystem, fill_bias_columns
+from .linear_system import MAX_G, LinearSystem, fill_bias_columns, fill_fix_columns
 
 HUBER_K = 1.5
 EDIT_SIGMA = 5.0
@@ -134,6 +156,22 @@ def _epochs(flight: Flight, grid_s: float = 1.0):
     return ep, k
 
 
+def _receiver_params(case: Case, flight: Flight, receivers=()) -> tuple:
+    """Bias parameters of the flight's GNSS receivers that ``receivers`` give prior sigmas
+    for (matched by identifier, renumbered as the flight numbers them)."""
+    known = {r[0]: n for n, r in flight.receivers.items()}
+    mine = [replace(rc, number=known[rc.ident]) for rc in receivers if rc.ident in known]
+    conv = SIGMA_CONVENTION_FACTOR[case.sigma_convention]
+    return tuple(receiver_params(mine, conv * case.tracking_sigma_factor))
+
+
+def _own_codes(flight: Flight) -> np.ndarray:
+    """Measurement-bias code of every row (the x-axis bias of a GNSS fix's rows)."""
+    et = np.array([FIX_BIAS_TYPES[k][0] if k in FIX_KINDS else KINDS[k][0] for k in flight.radar_kind],
+                  dtype=int)
+    return flight.radar_station * 100 + et
+
+
 @dataclass(frozen=True)
 class _Fit:
     """What stays fixed while Gauss-Newton iterates on one flight."""
@@ -175,12 +213,15 @@ class _FitState:
     warnings: list = field(default_factory=list)
 
 
-def _setup(flight: Flight, case: Case, grid_s: float, extra=()) -> _Fit:
+def _setup(flight: Flight, case: Case, grid_s: float, extra=(), receivers=()) -> _Fit:
     """Parameters, priors, epochs and per-measurement bookkeeping of a
     reconstruction (``extra``: tracking parameters appended to the model, for
-    the adequacy tests' candidates)."""
+    the adequacy tests' candidates; ``receivers``: GNSS receiver bias priors)."""
     params, reasons, left_out = estimation_model(case, flight)
-    params = params + tuple(extra)
+    rp = _receiver_params(case, flight, receivers)
+    params = params + rp + tuple(extra)
+    reasons = tuple(reasons) + tuple(f"{p.name}: a bias of each GNSS fix kind the receiver reports "
+                                     "(prior from the receiver)" for p in rp)
     ng = sum(1 for p in params if p.kind == "guidance")
     programs = tuple(p.id for p in params[:ng])
     sig = np.array([p.sigma for p in params])
@@ -196,8 +237,7 @@ def _setup(flight: Flight, case: Case, grid_s: float, extra=()) -> _Fit:
     # the state at liftoff is known: the pad, turning with the Earth
     r0 = flight.frame.r_pad_li_m
     x0 = np.hstack([r0, np.cross(flight.frame.omega_li_rad_s, r0)])
-    kind_type = np.array([KINDS[k][0] for k in flight.radar_kind])
-    own_code = flight.radar_station * 100 + kind_type
+    own_code = _own_codes(flight)
     trk_index = {p.id: i - ng for i, p in enumerate(params) if p.kind == "tracking"}
     return _Fit(flight=flight, case=case, params=params, ng=ng, programs=programs, sig=sig, coef=coef,
                 p0_x=initial_state_covariance(case), psd=process_noise_psd(case), ep=ep,
@@ -412,7 +452,7 @@ def _assess(fit: _Fit, st: _FitState, rec: Reconstruction, alpha: float) -> dict
 def reconstruct(flight: Flight, case: str | Case = "reconstruction", robust: str | None = None,
                 edit_sigma: float | None = EDIT_SIGMA, max_iter: int = 12, tol: float = 1e-3,
                 grid_s: float = 1.0, progress=None,
-                false_alarm_rate: float = adequacy.FALSE_ALARM_RATE) -> Reconstruction:
+                false_alarm_rate: float = adequacy.FALSE_ALARM_RATE, receivers=()) -> Reconstruction:
     """Reconstruct a flight: best-estimate trajectory, error sources and
     tracking biases with their covariances (see the module docstring).
 
@@ -432,6 +472,8 @@ def reconstruct(flight: Flight, case: str | Case = "reconstruction", robust: str
     false_alarm_rate : float
         Family-wise false-alarm rate of the model-adequacy tests
         (:mod:`.adequacy`); the result's ``adequacy`` holds them.
+    receivers : sequence of GnssReceiver
+        Prior sigmas of the flight's GNSS receivers' biases (matched by identifier).
     """
     t_start = time.perf_counter()
     case = get_case(case) if isinstance(case, str) else case
@@ -440,7 +482,8 @@ def reconstruct(flight: Flight, case: str | Case = "reconstruction", robust: str
     if not case.telemetry:
         raise InputError(f"case {case.name!r} is tracking-only (telemetry = false); a reconstruction "
                          "integrates the flight's telemetry: choose a case with telemetry")
-    fit = _setup(flight, case, grid_s)
+    flight = with_fix_rows(velocity_quantisation(flight))
+    fit = _setup(flight, case, grid_s, receivers)
     # initial: the telemetry alone, from the pad (the state at liftoff is known)
     x = integrate_telemetry(fit.x0, flight.telemetry, flight.frame.pole_li, samples=fit.ep)
     st = _FitState(x=x, b=np.zeros(len(fit.params)), used=np.ones(flight.n_obs, dtype=bool),
@@ -458,6 +501,31 @@ def reconstruct(flight: Flight, case: str | Case = "reconstruction", robust: str
     rec.adequacy = _assess(fit, st, rec, false_alarm_rate)
     rec.timings["total_s"] = time.perf_counter() - t_start
     return rec
+
+
+def velocity_quantisation(flight: Flight) -> Flight:
+    """The flight with the telemetry quantisation in the random error of its velocity
+    observables: the velocity integrated from quantised increments is off by that sample's
+    rounding error (uniform over one pulse q: variance q^2 / 12 per axis, independent from
+    sample to sample, see :func:`quantisation_covariance`), which the dynamics factors do
+    not carry. A range rate (velocity partial: the unit line of sight) gets sigma^2 + q^2 /
+    12, a GNSS velocity fix C + q^2 / 12 I; position-type observables see only the
+    integrated error (variance t h q^2 / 12, centimetres), left out. Measured on a
+    simulated flight (q = 0.05 m/s, range-rate sigma 0.02 m/s): normalised range-rate RMS
+    1.2 without the term, 0.97 with it (1.0 with q = 0)."""
+    q = float(flight.quantum_m_s)
+    if q <= 0:
+        return flight
+    v = q * q / 12.0
+    sig = flight.radar_sigma.copy()
+    rr = flight.radar_kind == "range_rate"
+    sig[rr] = np.sqrt(sig[rr] ** 2 + v)
+    gnss = flight.gnss
+    if gnss is not None:
+        cov = np.array(gnss.covariance, dtype=float)
+        cov[gnss.kind == "gnss_velocity"] += v * np.eye(3)
+        gnss = replace(gnss, covariance=cov)
+    return replace(flight, radar_sigma=sig, gnss=gnss)
 
 
 def quantisation_covariance(t_s, h_s: float, quantum_m_s: float) -> np.ndarray:
@@ -491,6 +559,7 @@ class _RadarGroups:
 
     def __init__(self, flight, frame):
         self.rot = np.swapaxes(frame.li_R_ecef(flight.radar_t_s), -1, -2)
+        self.w = flight.radar_w           # whitening rows of GNSS fix rows (None: no fix)
         self.groups = []
         for num in np.unique(flight.radar_station):
             at = flight.radar_station == num
@@ -518,6 +587,10 @@ def _radar_model(flight, x, b, ng, sig, trk_index, obs_epoch, frame, jacobians: 
         return b[ng + trk_index[code]] * sig[ng + trk_index[code]] if code in trk_index else 0.0
 
     for st, kind, sel in groups.groups:
+        if kind in FIX_KINDS:
+            _fix_model(flight, x, value, kind, st, sel, obs_epoch, frame, groups, trk_index, resid,
+                       (h_rows, g_idx, g_val) if jacobians else None)
+            continue
         site = Site(*flight.stations[st])
         loc = np.array([value(100 * st + lt) for lt in (7, 8, 9)])
         clock = value(100 * st + 10) if 100 * st + 10 in trk_index else None
@@ -534,17 +607,44 @@ def _radar_model(flight, x, b, ng, sig, trk_index, obs_epoch, frame, jacobians: 
     return resid
 
 
+def _fix_model(flight, x, value, kind, rcv, sel, obs_epoch, frame, groups, trk_index, resid, jac):
+    """Whitened residuals (and rows, into ``jac`` = (h_rows, g_idx, g_val)) of the GNSS fix
+    rows ``sel`` of receiver ``rcv``: model W (f(x) + b), the bias (and clock) at their
+    current values."""
+    codes = [100 * rcv + et for et in FIX_BIAS_TYPES[kind]]
+    bias = np.array([value(c) for c in codes])
+    clock = value(100 * rcv + 10) if 100 * rcv + 10 in trk_index else None
+    ob = observe_fix(kind, flight.radar_t_s[sel], x[obs_epoch[sel]], frame, bias=bias, clock_s=clock,
+                     jacobians=jac is not None, ecef_R_li=groups.rot[sel])
+    w = groups.w[sel]
+    resid[sel] = np.sum(w * ob.y, axis=1) - flight.radar_value[sel]
+    if jac is not None:
+        h_rows, g_idx, g_val = jac
+        h_rows[sel] = np.einsum("mi,mij->mj", w, ob.h)
+        fill_fix_columns(g_idx, g_val, sel, rcv, kind, w, ob.g_clock, trk_index)
+
+
+def _station_label(flight, num: int) -> str:
+    """Readable name of a station or receiver of the flight."""
+    if num in flight.receivers:
+        return flight.receivers[num][1] or flight.receivers[num][0]
+    names = getattr(flight, "station_names", {}) or {}
+    return names.get(num) or station_by_number(num).label
+
+
 def residual_statistics(rec: Reconstruction) -> list:
     """Normalised residuals per station and observable: count, mean, RMS, max."""
     r = rec.residuals
     out = []
+    kinds = [k for k in ("range", "azimuth", "elevation", "range_rate") + FIX_KINDS
+             if np.any(r["kind"] == k)]
     for num in np.unique(r["station"]):
-        for kind in ("range", "azimuth", "elevation"):
+        for kind in kinds:
             sel = (r["station"] == num) & (r["kind"] == kind) & r["used"]
             if not sel.any():
                 continue
             z = r["normalized"][sel]
-            out.append({"station": int(num), "label": station_by_number(int(num)).label, "kind": kind,
+            out.append({"station": int(num), "label": _station_label(rec.flight, int(num)), "kind": kind,
                         "n": int(sel.sum()), "mean": float(z.mean()), "rms": float(np.sqrt(np.mean(z**2))),
                         "max_abs": float(np.abs(z).max()),
                         "edited": int(((r["station"] == num) & (r["kind"] == kind) & ~r["used"]).sum())})
