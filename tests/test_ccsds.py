@@ -46,6 +46,7 @@ T_TOL_S = 0.5 * US + 1e-9            # time tags written to 1 us: rounding <= 0.
 # r = 31640097.91796875 m, an exact half-way case, came back 0.253 um off)
 RANGE_TOL_M = 0.25 * UM + 2e-8
 ANGLE_TOL_RAD = 0.5e-9 * DEG + 1e-13  # angles written to 1e-9 deg: rounding <= 0.5e-9 deg
+RATE_TOL_M_S = 0.5e-9 + 1e-12        # range rate written to 1e-12 km/s = 1 nm/s
 POS_TOL_M = 0.5 * UM + 1e-9          # OEM position written to 1e-9 km = 1 um
 VEL_TOL_M_S = 0.5e-9 + 1e-12         # OEM velocity written to 1e-12 km/s = 1 nm/s
 COV_RTOL = 1e-14                     # 16 significant digits (5e-16) and two scalings by 1e6
@@ -78,6 +79,8 @@ def _assert_same_tracking(a: TrackingData, b: TrackingData):
     assert_allclose(_wrap(va[az] - vb[az]), 0.0, atol=ANGLE_TOL_RAD)
     el = kind == "elevation"
     assert_allclose(va[el], vb[el], rtol=0, atol=ANGLE_TOL_RAD)
+    rr = kind == "range_rate"
+    assert_allclose(va[rr], vb[rr], rtol=0, atol=RATE_TOL_M_S)
 
 
 def _random_tracking(rng, n_per_series: int) -> TrackingData:
@@ -95,6 +98,8 @@ def _random_tracking(rng, n_per_series: int) -> TrackingData:
                 value += rng.uniform(2.0e3, 3.0e6, m).tolist()               # m
             elif what == "azimuth":
                 value += rng.uniform(-2.0 * math.pi, 4.0 * math.pi, m).tolist()   # any turn
+            elif what == "range_rate":
+                value += rng.uniform(-8.0e3, 8.0e3, m).tolist()               # m/s
             else:
                 value += rng.uniform(-0.05, 0.5 * math.pi, m).tolist()
             quality += rng.choice(["RAW", "VALIDATED", "DEGRADED"], m).tolist()
@@ -164,6 +169,8 @@ def _tracking(draw):
             values.append(draw(st.floats(1.0, 4.0e7)))                       # 1 m .. 40 000 km
         elif kind == "azimuth":
             values.append(draw(st.floats(-10.0, 10.0)))                      # rad, any turn
+        elif kind == "range_rate":
+            values.append(draw(st.floats(-2.0e4, 2.0e4)))                    # m/s
         else:
             values.append(draw(st.floats(-0.5 * math.pi, 0.5 * math.pi)))
     return TrackingData(t_s=[r[2] * US for r in rows], station=[r[0] for r in rows],
@@ -211,7 +218,8 @@ def test_blue_book_e8_azel_segment():
         assert_allclose(d.value[k], expected, rtol=1e-15, atol=0)
     assert set(d.station) == {"WHM1"} and set(d.station_number) == {4}
     assert set(d.quality) == {"RAW"}
-    assert "ignored 4 DOPPLER_INTEGRATED records (pfep-graph reads RANGE, ANGLE_1, ANGLE_2)" in d.warnings
+    assert ("ignored 4 DOPPLER_INTEGRATED records (pfep-graph reads RANGE, ANGLE_1, ANGLE_2, "
+            "DOPPLER_INSTANTANEOUS)") in d.warnings
     assert any("RANGE_MODULUS = 1.000000E+07" in w for w in d.warnings)
     assert d.meta[0]["keywords"]["INTEGRATION_REF"] == "END"
     # DLR's 40 016 km to a geostationary satellite is already one-way: the ICD switch keeps it
@@ -437,8 +445,9 @@ def test_read_tdm_missing_file_and_bad_arguments(tmp_path):
     p.write_text(BASE_TDM)
     with pytest.raises(ValueError, match="epoch0_utc = '2025-03-14 13:25'"):
         read_tdm(p, "2025-03-14 13:25", STATIONS)
-    with pytest.raises(ValueError, match=r"station_names\['MILA'\] = 10"):
-        read_tdm(p, EPOCH0, {"MILA": 10})
+    # numbers from 10 are a flight's own stations (flight schema version 2): 0 is refused
+    with pytest.raises(ValueError, match=r"station_names\['MILA'\] = 0"):
+        read_tdm(p, EPOCH0, {"MILA": 0})
     with pytest.raises(ValueError, match="two_way_range = 'half'"):
         read_tdm(p, EPOCH0, STATIONS, two_way_range="half")
 
@@ -482,7 +491,7 @@ def test_read_tdm_raises_only_ccsds_error_on_random_text(scratch, text):
 
 @pytest.mark.parametrize("field, bad, needle", [
     ("station_number", [1, 2], "station_number must have shape (N,) = (3,)"),
-    ("kind", ["range", "range", "range_rate"], "kind[2] = 'range_rate'"),
+    ("kind", ["range", "range", "doppler"], "kind[2] = 'doppler'"),
     ("value", [1.0, 2.0, -5.0], "value[2] = -5.0 m is a range <= 0"),
 ])
 def test_tracking_data_checks_its_columns(field, bad, needle):

@@ -3,7 +3,8 @@
 
 Every TDM the package writes (:func:`pfep_graph.data.ccsds.write_tdm`, and ``tdm-export`` of a
 flight through :func:`pfep_graph.analysis.tdm_interchange.flight_to_tdm`), with every observable
-it writes (two-way RANGE in km, ANGLE_1 azimuth and ANGLE_2 elevation in deg, AZEL) and every
+it writes (two-way RANGE in km, ANGLE_1 azimuth and ANGLE_2 elevation in deg, AZEL,
+DOPPLER_INSTANTANEOUS range rate in km/s) and every
 DATA_QUALITY, is parsed by ccsds_ndm; its records are turned into SI one-way range, radians and
 seconds here with the standard library only (datetime for the epochs, the standard's rules for
 the two-way range) and compared with what was written and with what our reader returns, to the
@@ -23,7 +24,8 @@ from numpy.testing import assert_allclose
 from pfep_graph.data.ccsds import TrackingData, read_tdm, write_tdm
 from test_ccsds import DATA, EPOCH0, STATIONS, _assert_same_tracking, _random_tracking
 
-KIND_OF = {"RANGE": "range", "ANGLE_1": "azimuth", "ANGLE_2": "elevation"}
+KIND_OF = {"RANGE": "range", "ANGLE_1": "azimuth", "ANGLE_2": "elevation",
+           "DOPPLER_INSTANTANEOUS": "range_rate"}
 
 
 def _utc(text: str) -> datetime:
@@ -59,7 +61,12 @@ def _theirs(path, epoch0_utc: str, numbers: dict, spacecraft: str) -> TrackingDa
             number.append(numbers[m.participant_1])
             kind.append(KIND_OF[o.keyword])
             x = float(o.value)
-            value.append(0.5 * x * 1000.0 if o.keyword == "RANGE" else math.radians(x))
+            if o.keyword == "RANGE":
+                value.append(0.5 * x * 1000.0)                 # two-way km -> one-way m
+            elif o.keyword == "DOPPLER_INSTANTANEOUS":
+                value.append(x * 1000.0)                       # km/s -> m/s
+            else:
+                value.append(math.radians(x))
             quality.append(m.data_quality or "RAW")
     return TrackingData(t_s=t, station=station, station_number=number, kind=kind, value=value,
                         quality=quality)

@@ -6,7 +6,10 @@
   caller's map); time tags snap to the telemetry samples within a tolerance
   (the reconstruction needs measurement times on the telemetry grid); the
   random-error sigmas come from the station table (Table 5-2), since a TDM
-  carries none.
+  carries none, or from ``sigmas`` (the CLI's ``--sigma KIND=VALUE``; range
+  rate has no Table 5-2 sigma). A flight's own stations (schema version 2,
+  identifiers beyond the report's radars) are TDM participants named by
+  their identifier.
 * :func:`flight_to_tdm`: a flight's radar data written as a TDM.
 
 The best-estimate trajectory leaves as a CCSDS OEM with covariance from
@@ -21,7 +24,7 @@ import numpy as np
 
 from ..data import ccsds
 from ..data.flight import Flight
-from ..data.report_tables import load_stations, station_by_number
+from ..data.report_tables import REPORT_STATION_IDS, load_stations, station_by_number
 from ..errors import InputError
 from ..model.cases import get_case
 from ..model.parameters import SIGMA_CONVENTION_FACTOR
@@ -33,18 +36,31 @@ def participant_name(st) -> str:
     return f"{st.name} {st.radar}".upper().replace(" ", "_")
 
 
-def default_participants() -> dict:
-    """Participant name -> station number for the bundled radars (also accepts STATION_<n>)."""
+def default_participants(flight: Flight | None = None) -> dict:
+    """Participant name -> station number for the bundled radars (also accepts STATION_<n>)
+    and, given a flight, its own stations by identifier (and their report identifiers)."""
     out = {}
     for st in load_stations():
         out[participant_name(st)] = st.number
         out[f"STATION_{st.number}"] = st.number
+    if flight is not None:
+        for n, ident in flight.station_ids.items():
+            out.setdefault(ident, n)
     return out
 
 
-def _check_station_names(names: dict) -> None:
-    """Participant name -> bundled station number (InputError naming --station otherwise)."""
-    known = [s.number for s in load_stations()]
+def _participant_of(flight: Flight, n: int) -> str:
+    """The TDM participant name of a flight's station number."""
+    if n in {s.number for s in load_stations()} and flight.station_ids.get(n, REPORT_STATION_IDS.get(n)) \
+            == REPORT_STATION_IDS.get(n):
+        return participant_name(station_by_number(n))
+    return flight.station_ids[n]
+
+
+def _check_station_names(names: dict, own=()) -> None:
+    """Participant name -> bundled (or the flight's ``own``) station number (InputError naming
+    --station otherwise)."""
+    known = sorted({s.number for s in load_stations()} | set(own))
     for name, num in names.items():
         if not isinstance(name, str) or not name.strip():
             raise InputError(f"--station {name!r}={num!r}: the participant name is empty; use "
@@ -54,12 +70,14 @@ def _check_station_names(names: dict) -> None:
                              "radars, see 'pfep-graph cases' and datasets/stations.csv)")
 
 
-def _merged_names(station_names: dict | None, extra: dict) -> dict:
-    """The participant map: ``station_names`` (default: the bundled names) with the user's
-    ``extra`` names replacing any entry that is the same participant name."""
-    names = default_participants() if station_names is None else dict(station_names)
-    _check_station_names(names)
-    _check_station_names(extra)
+def _merged_names(station_names: dict | None, extra: dict, flight: Flight | None = None) -> dict:
+    """The participant map: ``station_names`` (default: the bundled names and the flight's
+    own identifiers) with the user's ``extra`` names replacing any entry that is the same
+    participant name."""
+    names = default_participants(flight) if station_names is None else dict(station_names)
+    own = () if flight is None else tuple(flight.stations)
+    _check_station_names(names, own)
+    _check_station_names(extra, own)
     keys = {ccsds.participant_key(n) for n in extra}
     return {**{n: v for n, v in names.items() if ccsds.participant_key(n) not in keys}, **extra}
 
@@ -75,9 +93,40 @@ def _check_extra_names_used(extra: dict, data, tdm_path) -> None:
                              "PARTICIPANT_n name of a station of the TDM")
 
 
+def _sigmas(data, conv: float, sigmas: dict | None, tdm_path, flight: Flight) -> np.ndarray:
+    """Random-error sigma of every record: ``sigmas[kind]`` (SI, as given), else Table 5-2's
+    (times the sigma convention ``conv``), else the flight's own sigma of that station and
+    observable (one value); InputError when none has one."""
+    sigmas = dict(sigmas or {})
+    for k, v in sigmas.items():
+        if k not in ccsds.TDM_KINDS or isinstance(v, bool) or not isinstance(v, (int, float)) \
+                or not math.isfinite(v) or v <= 0:
+            raise InputError(f"--sigma {k}={v!r}: give KIND=SIGMA with KIND one of "
+                             f"{', '.join(ccsds.TDM_KINDS)} and SIGMA > 0 in SI (m, rad, m/s)")
+    out = np.zeros(len(data))
+    for i, (n, kd) in enumerate(zip(data.station_number, data.kind)):
+        kd, n = str(kd), int(n)
+        if kd in sigmas:
+            out[i] = sigmas[kd]
+            continue
+        try:
+            out[i] = random_sigma(station_by_number(n), kd) * conv
+            continue
+        except (KeyError, ValueError):
+            pass
+        own = np.unique(flight.radar_sigma[(flight.radar_station == n) & (flight.radar_kind == kd)])
+        if own.size != 1:
+            raise InputError(f"{tdm_path}: {kd} records of {data.station[i]}: neither Table 5-2 nor "
+                             f"the flight gives their random error; give --sigma {kd}=SIGMA (SI: "
+                             f"{'m/s' if kd == 'range_rate' else 'm or rad'})")
+        out[i] = own[0]
+    return out
+
+
 def flight_with_tdm(flight: Flight, tdm_path, epoch0_utc: str, station_names: dict | None = None,
                     snap_tolerance_s: float = 1e-3, append: bool = False, case: str = "reconstruction",
-                    two_way_range: str = "round_trip", extra_station_names: dict | None = None) -> Flight:
+                    two_way_range: str = "round_trip", extra_station_names: dict | None = None,
+                    sigmas: dict | None = None) -> Flight:
     """A copy of ``flight`` whose radar data come from a TDM (see module docstring).
 
     ``station_names`` maps TDM participant names to station numbers (default: the bundled
@@ -87,7 +136,7 @@ def flight_with_tdm(flight: Flight, tdm_path, epoch0_utc: str, station_names: di
     the replaced data's flight); with ``append`` both are kept.
     """
     extra = dict(extra_station_names or {})
-    names = _merged_names(station_names, extra)
+    names = _merged_names(station_names, extra, flight)
     ccsds.check_epoch0(epoch0_utc, "--epoch0")
     if isinstance(snap_tolerance_s, bool) or not isinstance(snap_tolerance_s, (int, float)) \
             or not math.isfinite(snap_tolerance_s) or snap_tolerance_s < 0:
@@ -112,12 +161,12 @@ def flight_with_tdm(flight: Flight, tdm_path, epoch0_utc: str, station_names: di
                          "(raise --snap or resample the telemetry)")
     c = get_case(case)
     conv = SIGMA_CONVENTION_FACTOR[c.sigma_convention]
-    sig = np.array([random_sigma(station_by_number(int(n)), str(kd)) * conv
-                    for n, kd in zip(data.station_number, data.kind)])
+    sig = _sigmas(data, conv, sigmas, tdm_path, flight)
     stations = dict(flight.stations)
     for n in set(int(x) for x in data.station_number):
-        st = station_by_number(n)
-        stations.setdefault(n, (st.lat_rad, st.lon_rad, st.h_m))
+        if n not in stations:
+            st = station_by_number(n)
+            stations[n] = (st.lat_rad, st.lon_rad, st.h_m)
     rt, rs, rk, rv, rsig = t[k], data.station_number.astype(int), np.array([str(x) for x in data.kind]), \
         np.asarray(data.value, dtype=float), sig
     if append:
@@ -132,12 +181,14 @@ def flight_with_tdm(flight: Flight, tdm_path, epoch0_utc: str, station_names: di
     attrs["description"] = (attrs.get("description", "") + f"; radar data from {tdm_path}").strip("; ")
     return replace(flight, radar_t_s=rt[order], radar_station=rs[order], radar_kind=rk[order],
                    radar_value=rv[order], radar_sigma=rsig[order], stations=stations, truth=None
-                   if not append else flight.truth, attrs=attrs)
+                   if not append else flight.truth, attrs=attrs, station_ids=dict(flight.station_ids),
+                   station_names=dict(flight.station_names))
 
 
 def flight_to_tdm(flight: Flight, path, epoch0_utc: str | None = None, spacecraft: str = "PFEP-GRAPH-VEHICLE"):
-    """Write a flight's radar data as a TDM (participants named as
-    :func:`participant_name`)."""
+    """Write a flight's radar data as a TDM (participants named as :func:`participant_name`
+    for the report's radars, by identifier for a flight's own stations). GNSS fixes have no
+    TDM data type and are not written (use the flight file)."""
     epoch0 = epoch0_utc or flight.attrs.get("epoch0_utc")
     if not epoch0:
         raise InputError("the flight file has no epoch0_utc attribute: give --epoch0 (UTC of liftoff)")
@@ -145,12 +196,7 @@ def flight_to_tdm(flight: Flight, path, epoch0_utc: str | None = None, spacecraf
     if flight.n_obs == 0:
         raise InputError(f"{path}: the flight holds no radar measurement (/radar is empty); a TDM "
                          "needs at least one record")
-    known = {s.number for s in load_stations()}
-    if not set(int(n) for n in flight.radar_station) <= known:
-        raise InputError(f"{path}: the flight's /radar/station holds "
-                         f"{sorted(set(int(n) for n in flight.radar_station) - known)}, not bundled "
-                         f"radars {sorted(known)}; the TDM names participants after them")
-    names = np.array([participant_name(station_by_number(int(n))) for n in flight.radar_station])
+    names = np.array([_participant_of(flight, int(n)) for n in flight.radar_station])
     # a TDM COMMENT is one line of printable ASCII (CCSDS 503.0-B-2): replace anything else
     desc = "".join(c if 32 <= ord(c) < 127 else "?" for c in str(flight.attrs.get("description", "")))[:60]
     try:

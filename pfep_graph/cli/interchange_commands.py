@@ -14,13 +14,20 @@ def add_tdm_import(subs):
              "1972-12-07T05:33:00Z\n  pfep-graph tdm-import flight.h5 other.tdm --out flight_tdm.h5 "
              "--station MILA=2    # other.tdm calls the Merritt Island radar MILA")
     ti.add_argument("flight", type=Path, help="flight file with the telemetry (HDF5)")
-    ti.add_argument("tdm", type=Path, help="Tracking Data Message (KVN): RANGE and AZEL angles")
+    ti.add_argument("tdm", type=Path, help="Tracking Data Message (KVN): RANGE, AZEL angles and "
+                                           "DOPPLER_INSTANTANEOUS range rate")
     ti.add_argument("--out", type=Path, required=True, help="flight file to write (required)")
     ti.add_argument("--epoch0", default=None, help="UTC of liftoff (default: the flight file's)")
-    ti.add_argument("--station", action="append", default=[], metavar="NAME=NUMBER",
-                    help="map a TDM participant to a station number (repeatable); the bundled names "
-                         "such as CAPE_KENNEDY_FPS-16 or STATION_1 are known. NAME must be a station "
-                         "of the TDM, and NUMBER not that of another of its stations")
+    ti.add_argument("--station", action="append", default=[], metavar="NAME=STATION",
+                    help="map a TDM participant to a station, by number (1-9) or identifier (e.g. "
+                         "MLA-TPQ18, or one of the flight's own stations) (repeatable); the bundled "
+                         "names such as CAPE_KENNEDY_FPS-16 or STATION_1 and the flight's station "
+                         "identifiers are known. NAME must be a station of the TDM, and STATION not "
+                         "that of another of its stations")
+    ti.add_argument("--sigma", action="append", default=[], metavar="KIND=SIGMA",
+                    help="random-error sigma (SI: m, rad, m/s) of the imported records of one "
+                         "observable, e.g. range_rate=0.02 (repeatable; default Table 5-2, which "
+                         "has none for range_rate)")
     ti.add_argument("--append", action="store_true",
                     help="add to the flight's radar data and keep its /truth; without it the radar "
                          "data are replaced and /truth is dropped (it described the replaced data)")
@@ -44,19 +51,41 @@ def cmd_tdm_import(args, progress):
         raise InputError(f"{args.flight} has no epoch0_utc attribute: give --epoch0 (UTC of liftoff)")
     extra = {}
     for item in args.station:
+        name, eq, what = item.rpartition("=")
+        if not eq or not name:
+            raise InputError(f"--station {item!r}: use NAME=NUMBER or NAME=IDENTIFIER, e.g. MILA=2 "
+                             "or MILA=MLA-TPQ18")
+        extra[name] = _station_number(fl, what, item)
+    sigmas = {}
+    for item in args.sigma:
+        kind, eq, val = item.partition("=")
         try:
-            name, num = item.rsplit("=", 1)
-            extra[name] = int(num)
+            sigmas[kind] = float(val)
         except ValueError:
-            raise InputError(f"--station {item!r}: use NAME=NUMBER, e.g. MILA=2") from None
+            raise InputError(f"--sigma {item!r}: use KIND=SIGMA, e.g. range_rate=0.02 (m/s)") from None
     new = tdm_interchange.flight_with_tdm(fl, args.tdm, epoch0, None, args.snap, args.append,
                                           case=args.case,
                                           two_way_range="one_way" if args.one_way_range else "round_trip",
-                                          extra_station_names=extra)
+                                          extra_station_names=extra, sigmas=sigmas)
     flight.write(new, args.out)
     print(f"wrote {args.out}: {new.n_obs} radar measurements from {len(set(new.radar_station.tolist()))} "
           f"stations ({'added to' if args.append else 'replacing'} the flight's)")
     return EXIT_OK
+
+
+def _station_number(fl, what: str, item: str) -> int:
+    """A station number from --station's STATION: a number, or an identifier of the flight's
+    stations or of the report's radars."""
+    from ..data.report_tables import REPORT_STATION_IDS
+
+    if what.strip().isdigit():
+        return int(what)
+    for n, ident in list(fl.station_ids.items()) + list(REPORT_STATION_IDS.items()):
+        if ident == what:
+            return n
+    known = sorted(set(fl.station_ids.values()) | set(REPORT_STATION_IDS.values()))
+    raise InputError(f"--station {item!r}: {what!r} is neither a station number nor a station "
+                     f"identifier ({', '.join(known)})")
 
 
 # --- tdm-export --------------------------------------------------------------------------

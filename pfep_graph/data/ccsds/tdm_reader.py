@@ -1,4 +1,4 @@
-"""The Tracking Data Message reader (KVN, CCSDS 503.0-B-2): range and AZEL angles."""
+"""The Tracking Data Message reader (KVN, CCSDS 503.0-B-2): range, AZEL angles and range rate."""
 from __future__ import annotations
 
 import math
@@ -51,9 +51,10 @@ _TDM_DATA_KEYS = frozenset(
      "RCS", "RECEIVE_FREQ", "RHUMIDITY", "STEC", "TEMPERATURE", "TROPO_DRY", "TROPO_WET", "VLBI_DELAY"]
     + [f"{k}_{n}" for k in ("RECEIVE_FREQ", "RECEIVE_PHASE_CT", "TRANSMIT_FREQ", "TRANSMIT_FREQ_RATE",
                             "TRANSMIT_PHASE_CT") for n in range(1, 6)])
-_TDM_USED = {"RANGE": "range", "ANGLE_1": "azimuth", "ANGLE_2": "elevation"}
+_TDM_USED = {"RANGE": "range", "ANGLE_1": "azimuth", "ANGLE_2": "elevation", "DOPPLER_INSTANTANEOUS": "range_rate"}
 _TDM_CORRECTION_OF = {"RANGE": "CORRECTION_RANGE", "ANGLE_1": "CORRECTION_ANGLE_1",
-                      "ANGLE_2": "CORRECTION_ANGLE_2"}
+                      "ANGLE_2": "CORRECTION_ANGLE_2", "DOPPLER_INSTANTANEOUS": "CORRECTION_DOPPLER"}
+_TDM_READS = "RANGE, ANGLE_1, ANGLE_2, DOPPLER_INSTANTANEOUS"
 _TDM_ENUMS = {
     "TIMETAG_REF": ("TRANSMIT", "RECEIVE"),
     "INTEGRATION_REF": ("START", "MIDDLE", "END"),
@@ -103,9 +104,9 @@ class _TdmReader:
         for name, number in station_names.items():
             if not isinstance(name, str) or not name.strip():
                 raise TypeError(f"station_names keys must be TDM participant names (str); got {name!r}")
-            if isinstance(number, bool) or not isinstance(number, (int, np.integer)) or not 1 <= number <= 9:
+            if isinstance(number, bool) or not isinstance(number, (int, np.integer)) or not 1 <= number:
                 raise ValueError(f"station_names[{name!r}] = {number!r}; pfep-graph stations are "
-                                 "numbered 1-9")
+                                 "numbered from 1 (1-9 the report's radars)")
             key = _participant_key(name)
             if key in self.stations:
                 raise ValueError(f"station_names has {self.stations[key][0]!r} and {name!r}, which "
@@ -409,7 +410,7 @@ class _TdmReader:
             raise self.error(first[0], f"{first[1]} records need MODE = SEQUENTIAL and PATH in "
                                        f"the metadata of {seg.where()}", "PATH")
         if ("ANGLE_1" in used or "ANGLE_2" in used) and "ANGLE_TYPE" not in kw:
-            line = next(r[0] for r in seg.records if r[1] != "RANGE")
+            line = next(r[0] for r in seg.records if r[1] in ("ANGLE_1", "ANGLE_2"))
             raise self.error(line, f"angle records need ANGLE_TYPE = AZEL in the metadata of "
                                    f"{seg.where()}", "ANGLE_TYPE")
         path = seg.path
@@ -430,7 +431,7 @@ class _TdmReader:
             name, number = self.station_of(seg, station_index, other, "RANGE", line)
         else:
             line = seg.records[0][0]
-            # angles: pointing of the receiving antenna, the last participant of PATH (3.3.2.6)
+            # angles and Doppler: the receiving antenna, the last participant of PATH (3.3.2.6)
             name, number = self.station_of(seg, path[-1], path[-2], seg.records[0][1], line)
         return name, number, two_way
 
@@ -442,7 +443,7 @@ class _TdmReader:
         corr = {k: (0.0 if applied else _number(kw.get(c, "0"))) for k, c in _TDM_CORRECTION_OF.items()}
         for k in used:
             if corr[k] != 0.0:
-                unit = "km" if k == "RANGE" else "deg"
+                unit = {"RANGE": "km", "DOPPLER_INSTANTANEOUS": "km/s"}.get(k, "deg")
                 meta["corrections_added"][_TDM_CORRECTION_OF[k]] = corr[k]
                 warnings.append(f"{seg.where()}: CORRECTIONS_APPLIED = NO, so "
                                 f"{_TDM_CORRECTION_OF[k]} = {kw[_TDM_CORRECTION_OF[k]]} {unit} was "
@@ -484,10 +485,9 @@ class _TdmReader:
                                     "taken as unambiguous (k = 0)")
             metas.append(meta)
         for key in sorted(self.ignored):
-            warnings.append(f"ignored {self.ignored[key]} {key} records (pfep-graph reads RANGE, "
-                            "ANGLE_1, ANGLE_2)")
+            warnings.append(f"ignored {self.ignored[key]} {key} records (pfep-graph reads {_TDM_READS})")
         if not cols["t_s"]:
-            warnings.append("no RANGE, ANGLE_1 or ANGLE_2 records in the file")
+            warnings.append("no RANGE, ANGLE_1, ANGLE_2 or DOPPLER_INSTANTANEOUS records in the file")
         t = np.array(cols["t_s"], dtype=float)
         order = np.argsort(t, kind="stable")
         return TrackingData(
@@ -519,6 +519,10 @@ class _TdmReader:
                 raise self.error(line, f"RANGE = {x!r} km (after corrections {r_km!r} km) is not "
                                        "positive; pfep-graph reads unambiguous radar range", key)
             return (0.5 * r_km if halve else r_km) * KM_M
+        if key == "DOPPLER_INSTANTANEOUS":
+            if not abs(x + corr) <= 20.0:
+                raise self.error(line, f"{key} = {x!r} km/s is beyond 20 km/s; it is the range rate in km/s", key)
+            return (x + corr) * KM_M
         if not -180.0 <= x < 360.0:
             raise self.error(line, f"{key} = {x!r} deg is outside -180 <= {key} < 360 "
                                    f"({_TDM_STD} 3.5.4)", key)
@@ -535,7 +539,7 @@ class _TdmReader:
 
 def read_tdm(path, epoch0_utc: str, station_names: Mapping[str, int], *,
              two_way_range: str = "round_trip") -> TrackingData:
-    """Read range and AZEL angles from a Tracking Data Message (KVN, CCSDS 503.0-B-2).
+    """Read range, AZEL angles and range rate from a Tracking Data Message (KVN, CCSDS 503.0-B-2).
 
     Parameters
     ----------
@@ -545,7 +549,7 @@ def read_tdm(path, epoch0_utc: str, station_names: Mapping[str, int], *,
         Reference epoch (liftoff, t = 0) in UTC, ``YYYY-MM-DDThh:mm:ss[.d][Z]`` or
         ``YYYY-DDDThh:mm:ss[.d][Z]``.
     station_names : mapping str -> int
-        TDM participant name of each ground station -> pfep-graph station number 1-9. Names
+        TDM participant name of each ground station -> pfep-graph station number (>= 1). Names
         compare ignoring case and '_' versus blank (503.0-B-2 4.3.7-4.3.8). The receiving
         station of every RANGE / ANGLE record must be in it.
     two_way_range : {"round_trip", "one_way"}
@@ -557,8 +561,9 @@ def read_tdm(path, epoch0_utc: str, station_names: Mapping[str, int], *,
     Returns
     -------
     TrackingData
-        One row per RANGE / ANGLE_1 / ANGLE_2 record, sorted by time (stable): range in m
-        (one-way), azimuth in rad in [0, 2 pi), elevation in rad.
+        One row per RANGE / ANGLE_1 / ANGLE_2 / DOPPLER_INSTANTANEOUS record, sorted by time
+        (stable): range in m (one-way), azimuth in rad in [0, 2 pi), elevation in rad, range
+        rate in m/s.
 
     Notes
     -----
@@ -568,13 +573,15 @@ def read_tdm(path, epoch0_utc: str, station_names: Mapping[str, int], *,
       COHERENT or CONSTANT. A non-zero RANGE_MODULUS is reported in ``warnings`` and the
       range is taken as unambiguous.
     * Corrections: with CORRECTIONS_APPLIED = NO the reader adds CORRECTION_RANGE (km, before
-      halving) and CORRECTION_ANGLE_1/2 (deg) to the measurements and says so in ``warnings``
-      and ``meta``; with YES (or none given) the values are taken as they are.
+      halving), CORRECTION_ANGLE_1/2 (deg), CORRECTION_DOPPLER (km/s) and says so in
+      ``warnings`` and ``meta``; with YES (or none given) the values are taken as they are.
     * TIME_SYSTEM UTC, TAI, GPS or TT; non-UTC tags are converted with the offsets of the
       module docstring (epochs before 2017 rejected). START_TIME / STOP_TIME are UTC (4.3.10)
       and every record must lie inside them.
-    * Other data keywords (Doppler, frequencies, media...) are checked for syntax and
-      counted in ``warnings``; DATA_QUALITY is kept per row, DEGRADED segments are reported.
+    * DOPPLER_INSTANTANEOUS: range rate in km/s (positive receding), the rate of the one-way
+      range whatever the PATH (not doubled like RANGE); station: the last participant of PATH.
+    * Other data keywords (integrated Doppler, frequencies...) are counted in ``warnings``;
+      DATA_QUALITY is kept per row, DEGRADED segments are reported.
     * Time tags are not moved for TIMETAG_REF / INTEGRATION_REF / delays; those keywords
       are returned in ``meta``. COMMENT lines are accepted anywhere and kept in ``meta``.
 
@@ -587,6 +594,6 @@ def read_tdm(path, epoch0_utc: str, station_names: Mapping[str, int], *,
     if two_way_range not in _TWO_WAY_RULES:
         raise ValueError(f"two_way_range = {two_way_range!r}; expected one of {_TWO_WAY_RULES}")
     if not isinstance(station_names, Mapping):
-        raise TypeError("station_names must map TDM participant names to station numbers 1-9, e.g. "
+        raise TypeError("station_names must map TDM participant names to station numbers, e.g. "
                         "{'MILA': 1}")
     return _TdmReader(path, origin, station_names, two_way_range).parse()

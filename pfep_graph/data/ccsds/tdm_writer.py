@@ -11,7 +11,8 @@ from .kvn import _TWO_PI, _epoch0, _format_epoch, _participant_key
 from .kvn import _check_comments, _check_text, _fixed, _now_utc, _parse_epoch
 from .tracking_data import TrackingData
 
-_KEYWORD = {"range": "RANGE", "azimuth": "ANGLE_1", "elevation": "ANGLE_2"}
+_KEYWORD = {"range": "RANGE", "azimuth": "ANGLE_1", "elevation": "ANGLE_2",
+            "range_rate": "DOPPLER_INSTANTANEOUS"}
 
 
 def _check_station_names(data: TrackingData, spacecraft: str) -> None:
@@ -45,6 +46,8 @@ def _records(data: TrackingData, idx, origin, station: str) -> list:
             text = _fixed(math.fmod(math.fmod(v, _TWO_PI) + _TWO_PI, _TWO_PI) / DEG_RAD, 9)
             if text == "360.000000000":
                 text = "0.000000000"
+        elif kind == "range_rate":
+            text = _fixed(v / KM_M, 12)
         else:
             text = _fixed(v / DEG_RAD, 9)
         records.append((epoch, f"{_KEYWORD[kind]} = {epoch} {text}"))
@@ -97,8 +100,9 @@ def write_tdm(path, data: TrackingData, epoch0_utc: str, *, spacecraft: str,
     -----
     RANGE is written as the round-trip range 2 r in km with 9 decimals (1 um), so the one-way
     range read back by :func:`read_tdm` (default ``two_way_range="round_trip"``) is within
-    0.25 um; angles in deg with 9 decimals (1e-9 deg), azimuth wrapped to [0, 360); time tags
-    to 1 us. A metadata COMMENT states the round-trip convention for other readers.
+    0.25 um; angles in deg with 9 decimals (1e-9 deg), azimuth wrapped to [0, 360); range
+    rate as DOPPLER_INSTANTANEOUS in km/s with 12 decimals (1 nm/s; the rate of the one-way
+    range, positive receding); time tags to 1 us. A metadata COMMENT states the round-trip convention for other readers.
 
     Raises
     ------

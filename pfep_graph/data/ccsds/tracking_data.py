@@ -6,7 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-TDM_KINDS = ("range", "azimuth", "elevation")
+TDM_KINDS = ("range", "azimuth", "elevation", "range_rate")
+MAX_RANGE_RATE_M_S = 2.0e4        # |range rate| a TDM record may give (20 km/s)
 _QUALITIES = ("RAW", "VALIDATED", "DEGRADED")
 
 
@@ -22,12 +23,14 @@ class TrackingData:
     station : array_like of str, shape (N,)
         TDM participant name of the ground station that made the measurement.
     station_number : array_like of int, shape (N,)
-        pfep-graph station number 1-9 (the same name always carries the same number).
+        pfep-graph station number >= 1 (1-9 the report's radars, 10 on a flight's own
+        stations; the same name always carries the same number).
     kind : array_like of str, shape (N,)
-        ``"range"``, ``"azimuth"`` or ``"elevation"`` (:data:`TDM_KINDS`).
+        ``"range"``, ``"azimuth"``, ``"elevation"`` or ``"range_rate"`` (:data:`TDM_KINDS`).
     value : array_like of float, shape (N,)
         One-way range in m (> 0), azimuth in rad (any value on input; :func:`read_tdm`
-        returns [0, 2 pi)), elevation in rad in [-pi/2, pi/2].
+        returns [0, 2 pi)), elevation in rad in [-pi/2, pi/2], range rate in m/s (the time
+        derivative of the one-way range, positive receding; |value| <= 20 km/s).
     quality : array_like of str, shape (N,), optional
         TDM DATA_QUALITY of the segment, ``"RAW"`` (default), ``"VALIDATED"`` or
         ``"DEGRADED"``. Kept, not acted on: the caller decides.
@@ -63,7 +66,7 @@ class TrackingData:
         station = column("station", self.station, str)
         raw_number = np.asarray(self.station_number)
         if raw_number.dtype.kind == "f" and np.any(raw_number != np.round(raw_number)):
-            raise ValueError("TrackingData.station_number must hold integers 1-9")
+            raise ValueError("TrackingData.station_number must hold integers >= 1")
         number = column("station_number", self.station_number, np.int64)
         kind = column("kind", self.kind, str)
         value = column("value", self.value, float)
@@ -80,15 +83,20 @@ class TrackingData:
             if quality_l[i] not in _QUALITIES:
                 raise ValueError(f"TrackingData.quality[{i}] = {quality_l[i]!r}; expected one of "
                                  f"{_QUALITIES}")
-            if not 1 <= number_l[i] <= 9:
+            if not 1 <= number_l[i]:
                 raise ValueError(f"TrackingData.station_number[{i}] = {number_l[i]}; pfep-graph "
-                                 "stations are numbered 1-9")
+                                 "stations are numbered from 1")
             if not station[i].strip():
                 raise ValueError(f"TrackingData.station[{i}] is empty; give the TDM participant name")
         rng = kind == "range"
         if np.any(value[rng] <= 0.0):
             i = int(np.flatnonzero(rng & (value <= 0.0))[0])
             raise ValueError(f"TrackingData.value[{i}] = {float(value[i])!r} m is a range <= 0")
+        rr = kind == "range_rate"
+        if np.any(np.abs(value[rr]) > MAX_RANGE_RATE_M_S):
+            i = int(np.flatnonzero(rr & (np.abs(value) > MAX_RANGE_RATE_M_S))[0])
+            raise ValueError(f"TrackingData.value[{i}] = {float(value[i])!r} m/s is a range rate beyond "
+                             "20 km/s; range rates are in m/s")
         el = kind == "elevation"
         if np.any(np.abs(value[el]) > 0.5 * math.pi):
             i = int(np.flatnonzero(el & (np.abs(value) > 0.5 * math.pi))[0])
