@@ -1,4 +1,5 @@
-"""CCSDS interchange of flight files: ``tdm-import``, ``tdm-export``."""
+"""Interchange of flight files: ``tdm-import``, ``tdm-export`` (CCSDS TDM), ``gnss-import``,
+``gnss-export`` (GNSS fixes CSV)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -106,4 +107,56 @@ def cmd_tdm_export(args, progress):
     fl = flight.read_file(args.flight)
     tdm_interchange.flight_to_tdm(fl, args.out, args.epoch0, args.spacecraft)
     print(f"wrote {args.out}: {fl.n_obs} radar measurements")
+    return EXIT_OK
+
+
+# --- gnss-import / gnss-export -----------------------------------------------------------
+def add_gnss_import(subs):
+    gi = sub(subs, "gnss-import", "put the GNSS fixes of a CSV into a flight file",
+             "pfep-graph gnss-import flight.h5 fixes.csv --out flight_gnss.h5\n"
+             "  pfep-graph gnss-import flight.h5 more.csv --out flight_gnss.h5 --append")
+    gi.add_argument("flight", type=Path, help="flight file with the telemetry (HDF5)")
+    gi.add_argument("csv", type=Path, help="GNSS fixes CSV (ECEF position / velocity fixes with "
+                                           "covariances; docs/schemas.md, 'GNSS fixes CSV')")
+    gi.add_argument("--out", type=Path, required=True, help="flight file to write (required)")
+    gi.add_argument("--epoch0", default=None,
+                    help="UTC of liftoff, for a utc column (default: the flight file's)")
+    gi.add_argument("--append", action="store_true",
+                    help="add to the flight's fixes and keep its /truth; without it the fixes are "
+                         "replaced and /truth is dropped (it described the replaced data)")
+    gi.add_argument("--snap", type=float, default=1e-3,
+                    help="largest distance (s) from a fix to a telemetry sample (default 0.001)")
+
+
+def cmd_gnss_import(args, progress):
+    from ..analysis import gnss_interchange
+    from ..data import flight
+
+    out_file(args.out)
+    fl = flight.read_file(args.flight)
+    epoch0 = args.epoch0 or fl.attrs.get("epoch0_utc")
+    if args.epoch0 is not None:
+        from ..data.ccsds import check_epoch0
+        check_epoch0(args.epoch0, "--epoch0")
+    new = gnss_interchange.flight_with_gnss(fl, args.csv, epoch0, args.snap, args.append)
+    flight.write(new, args.out)
+    print(f"wrote {args.out}: {new.n_fixes} GNSS fixes from {len(new.receivers)} receiver(s) "
+          f"({'added to' if args.append else 'replacing'} the flight's)")
+    return EXIT_OK
+
+
+def add_gnss_export(subs):
+    ge = sub(subs, "gnss-export", "write a flight file's GNSS fixes as CSV",
+             "pfep-graph gnss-export flight.h5 --out fixes.csv")
+    ge.add_argument("flight", type=Path, help="flight file (HDF5)")
+    ge.add_argument("--out", type=Path, required=True, help="CSV file to write (required)")
+
+
+def cmd_gnss_export(args, progress):
+    from ..analysis import gnss_interchange
+    from ..data import flight
+
+    out_file(args.out)
+    n = gnss_interchange.flight_to_gnss_csv(flight.read_file(args.flight), args.out)
+    print(f"wrote {args.out}: {n} GNSS fixes")
     return EXIT_OK

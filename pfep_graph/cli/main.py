@@ -30,6 +30,8 @@ COMMANDS = {
     "montecarlo": (flt.add_montecarlo, flt.cmd_montecarlo),
     "tdm-import": (tdm.add_tdm_import, tdm.cmd_tdm_import),
     "tdm-export": (tdm.add_tdm_export, tdm.cmd_tdm_export),
+    "gnss-import": (tdm.add_gnss_import, tdm.cmd_gnss_import),
+    "gnss-export": (tdm.add_gnss_export, tdm.cmd_gnss_export),
     "linearize": (cov.add_linearize, cov.cmd_linearize),
 }
 

@@ -94,7 +94,8 @@ def fix_covariance_ecef(r_ecef_m, sigma_enu) -> np.ndarray:
     lat, lon, _ = ecef_to_geodetic(r)
     rot = enu_R_ecef(lat, lon)                                  # (M, 3, 3)
     d = np.diag(np.asarray(sigma_enu, dtype=float) ** 2)
-    return np.einsum("mji,jk,mkl->mil", rot, d, rot)
+    c = np.einsum("mji,jk,mkl->mil", rot, d, rot)
+    return 0.5 * (c + np.swapaxes(c, 1, 2))          # exactly symmetric (a file keeps one triangle)
 
 
 def receiver_params(receivers, sigma_factor: float):
