@@ -257,3 +257,21 @@ def test_schema_doc_lists_every_dataset(sim_file):
     for n in names:
         group, _, name = n.partition("/")
         assert f"`{n}`" in sec or (f"`{group}/" in sec and f" `{name}`" in sec), n
+
+
+def test_reconstruct_clock_with_range_rate():
+    """A case that estimates station 1's clock while station 1 reports range rate: the rate's
+    clock term (y + y_dot dt, y_dot from the telemetered acceleration and gravity) is in the
+    fit; it converges with chi2 / dof within 4 sigma of 1 and the clock (truth 0 in the data)
+    within 4 sigma of 0."""
+    from pfep_graph.model.cases import get_case
+
+    sts = [OwnRadar(station_by_number(1), number=1, ident="CNV-FPS16", label="Cape Kennedy FPS-16"),
+           station_by_number(3), station_by_number(4)]
+    case = replace(get_case("reconstruction"), name="rr_clock", tracking=get_case("reconstruction").tracking
+                   + (110,))
+    f = simulate(seed=4, stations=sts, errors={110: 0.0})
+    rec = reconstruct(f, case=case)
+    assert abs(rec.chi2 / rec.dof - 1) < 4 * np.sqrt(2 / rec.dof)
+    i = [p.id for p in rec.params].index(110)
+    assert abs(rec.estimate[i]) < 4 * rec.sigma[i]

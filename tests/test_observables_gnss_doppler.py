@@ -203,3 +203,18 @@ def test_whitening_against_dense_inverse():
     bad[1, 0, 1] += 1.0
     with pytest.raises(ValueError, match="fix covariance 1 is not symmetric"):
         whitening(bad)
+
+
+def test_range_rate_clock_partial_is_time_derivative(nom):
+    """With the vehicle's acceleration given, the clock partial of range rate equals the
+    central difference of range rate over the nominal's +-0.1 s samples (2e-3 relative: the
+    curvature term and the acceleration's own central difference)."""
+    st = load_stations()[3]
+    site = Site(st.lat_rad, st.lon_rad, st.h_m)
+    k = np.arange(1501, 5000, 400)
+    dt = (nom.t_s[k + 1] - nom.t_s[k - 1])
+    acc = (nom.x_li[k + 1, 3:] - nom.x_li[k - 1, 3:]) / dt[:, None]
+    ob = observe("range_rate", nom.t_s[k], nom.x_li[k], site, nom.frame, accel_li_m_s2=acc)
+    f = lambda kk: observe("range_rate", nom.t_s[kk], nom.x_li[kk], site, nom.frame, jacobians=False).y
+    num = (f(k + 1) - f(k - 1)) / dt
+    np.testing.assert_allclose(ob.g_clock, num, rtol=0, atol=2e-3 * np.abs(num).max())

@@ -63,6 +63,7 @@ from ..model.parameters import (
     tracking_params,
 )
 from ..physics.dynamics import integrate_telemetry, propagate_spans
+from ..physics.gravity import gravity
 from ..physics.observables import (
     ANGLE_KINDS,
     FIX_BIAS_TYPES,
@@ -594,9 +595,13 @@ def _radar_model(flight, x, b, ng, sig, trk_index, obs_epoch, frame, jacobians: 
         site = Site(*flight.stations[st])
         loc = np.array([value(100 * st + lt) for lt in (7, 8, 9)])
         clock = value(100 * st + 10) if 100 * st + 10 in trk_index else None
+        rate = KINDS[kind][2] and clock is not None     # a rate's clock term needs the acceleration
         ob = observe(kind, flight.radar_t_s[sel], x[obs_epoch[sel]], site, frame, loc_err_m=loc,
-                     bias=value(100 * st + KINDS[kind][0]), clock_s=clock, jacobians=jacobians,
-                     ecef_R_li=groups.rot[sel])
+                     bias=value(100 * st + KINDS[kind][0]), clock_s=None if rate else clock,
+                     jacobians=jacobians, ecef_R_li=groups.rot[sel],
+                     accel_li_m_s2=_accel_li(flight, x[obs_epoch[sel]], sel) if rate else None)
+        if rate:          # y + y_dot dt; partials at dt = 0 (dt's own terms are second order)
+            ob.y = ob.y + ob.g_clock * clock
         r = ob.y - flight.radar_value[sel]
         resid[sel] = wrap_angle(r) if kind in ANGLE_KINDS else r
         if jacobians:
@@ -607,6 +612,15 @@ def _radar_model(flight, x, b, ng, sig, trk_index, obs_epoch, frame, jacobians: 
     return resid
 
 
+def _accel_li(flight, x_rows, sel):
+    """The vehicle's acceleration (li, (n, 3)) at rows ``sel``: the telemetered sensed
+    acceleration of the interval from the row's sample (the last interval at the end) plus
+    gravity at the state; the clock partial of a rate observable (a first-order term)."""
+    tel = flight.telemetry
+    k = np.clip(np.searchsorted(tel.t_s, flight.radar_t_s[sel] - 1e-7), 0, tel.h_s.size - 1)
+    return tel.dv_pi_m_s[k] / tel.h_s[k][:, None] + gravity(x_rows[:, :3], flight.frame.pole_li)
+
+
 def _fix_model(flight, x, value, kind, rcv, sel, obs_epoch, frame, groups, trk_index, resid, jac):
     """Whitened residuals (and rows, into ``jac`` = (h_rows, g_idx, g_val)) of the GNSS fix
     rows ``sel`` of receiver ``rcv``: model W (f(x) + b), the bias (and clock) at their
@@ -614,8 +628,12 @@ def _fix_model(flight, x, value, kind, rcv, sel, obs_epoch, frame, groups, trk_i
     codes = [100 * rcv + et for et in FIX_BIAS_TYPES[kind]]
     bias = np.array([value(c) for c in codes])
     clock = value(100 * rcv + 10) if 100 * rcv + 10 in trk_index else None
-    ob = observe_fix(kind, flight.radar_t_s[sel], x[obs_epoch[sel]], frame, bias=bias, clock_s=clock,
-                     jacobians=jac is not None, ecef_R_li=groups.rot[sel])
+    rate = kind == "gnss_velocity" and clock is not None
+    ob = observe_fix(kind, flight.radar_t_s[sel], x[obs_epoch[sel]], frame, bias=bias,
+                     clock_s=None if rate else clock, jacobians=jac is not None, ecef_R_li=groups.rot[sel],
+                     accel_li_m_s2=_accel_li(flight, x[obs_epoch[sel]], sel) if rate else None)
+    if rate:
+        ob.y = ob.y + ob.g_clock * clock
     w = groups.w[sel]
     resid[sel] = np.sum(w * ob.y, axis=1) - flight.radar_value[sel]
     if jac is not None:
