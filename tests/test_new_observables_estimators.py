@@ -142,3 +142,13 @@ def test_range_rate_needs_a_station_sigma(nom):
                 observables=("range", "range_rate"))
     with pytest.raises(CaseError, match="rr_bundled.*range_rate"):
         linearize.build(case, nom, epochs=list(range(0, 5660, 500)) + [5660])
+
+
+def test_filtered_history_equals_filter_with_new_observables(small):
+    """The graph cut at every epoch (forward GTSAM eliminations) equals the filter's P(t_k)
+    at every epoch of the small case with range rate and GNSS fixes (1e-9)."""
+    sol = graph.solve_covariance(small)
+    res = sequential.run(small, store_all=True)
+    filt = sol.filtered_history(output_epochs=range(small.n_epochs))
+    for k in range(1, small.n_epochs):
+        assert_cov_equal(filt.p_full[k], res.p_epochs[k], rel=1e-9, corr=1e-9)
