@@ -31,6 +31,11 @@ class DopplerRadar:
 
     base: Station
     observables: tuple = ("range", "azimuth", "elevation", "range_rate")
+    number: int = 0              # 0: the bundled radar's; another: a station of the user's network
+
+    def __post_init__(self):
+        if self.number == 0:
+            object.__setattr__(self, "number", self.base.number)
 
     def __getattr__(self, name):
         return getattr(self.base, name)
@@ -58,9 +63,12 @@ RECEIVER = GnssReceiver(20, "GNSS-1", "vehicle receiver", rate_hz=0.1,
 @pytest.fixture(scope="module")
 def small(nom):
     case = Case("small_new_obs", guidance=(1, 2, 4, 10, 17, 18),
-                tracking=(101, 102, 107, 108, 202, 203, 204),
+                tracking=(101, 102, 107, 108, 201, 203, 204),
                 stations=(1, 2), observables=("range", "azimuth", "elevation", "range_rate"))
-    stations = (DopplerRadar(station_by_number(1)), DopplerRadar(station_by_number(2), ("range_rate",)))
+    # station 12: a radar of the user's network (at station 9's site) reporting range rate only
+    stations = (DopplerRadar(station_by_number(1)),
+                DopplerRadar(station_by_number(2), ("range", "azimuth", "elevation")),
+                DopplerRadar(station_by_number(9), ("range_rate",), number=12))
     ep = list(range(0, 5660, 100)) + [5660]
     return linearize.build(case, nom, epochs=ep, stations=stations, receivers=(RECEIVER,))
 
@@ -68,8 +76,10 @@ def small(nom):
 def test_small_case_has_the_new_observables(small):
     kinds = set(small.obs_kind)
     assert {"range_rate", "gnss_position", "gnss_velocity"} <= kinds
-    # station 2 reports range rate only
-    assert set(k for k, s in zip(small.obs_kind, small.obs_station) if s == 2) == {"range_rate"}
+    # station 12 reports range rate only, the bundled station 2 range, azimuth, elevation
+    assert set(k for k, s in zip(small.obs_kind, small.obs_station) if s == 12) == {"range_rate"}
+    assert set(k for k, s in zip(small.obs_kind, small.obs_station) if s == 2) == {"range", "azimuth",
+                                                                                   "elevation"}
     assert [p.id for p in small.tracking][-6:] == [2019, 2020, 2021, 2022, 2023, 2024]
     # the range-rate rows have velocity columns
     rr = np.array([k == "range_rate" for k in small.obs_kind])

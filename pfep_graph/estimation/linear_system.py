@@ -70,6 +70,7 @@ class LinearSystem:
     g_sensitive_scale: float = 1.0
     coef_scale: np.ndarray | None = None   # (n_guidance,) effective sensitivity multipliers
     obs_w: np.ndarray | None = None        # (M, 3) whitening rows of GNSS fix rows
+    sites: dict | None = None              # station number -> Site of the stations observed
 
     @property
     def n_epochs(self) -> int:
@@ -287,7 +288,8 @@ def assemble(case: Case, nom, g_scale: float, epochs=None, stations=None,
                         params=params, phi=phi, phi_u=phi_u, q=q, p0_x=p0, obs_t=t_o,
                         obs_epoch=ep_o, obs_station=st_o, obs_kind=tuple(str(k) for k in kind_o),
                         obs_code=code, obs_h=obs_h, obs_g_idx=g_idx, obs_g_val=g_val, obs_r=obs_r,
-                        g_sensitive_scale=g_scale, coef_scale=coef, obs_w=obs_w)
+                        g_sensitive_scale=g_scale, coef_scale=coef, obs_w=obs_w,
+                        sites={int(st.number): station_site(st) for st in stations})
 
 
 # ---------------------------------------------------------------------------

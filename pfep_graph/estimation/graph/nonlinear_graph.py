@@ -63,7 +63,6 @@ def build_nonlinear_graph(ls: LinearSystem, nom, layout: KeyLayout | None = None
                 graph.add(_fix_factor(ls, nom, m, slot, measured))
             continue
         stn = int(ls.obs_station[m])
-        st = station_by_number(stn)
         et = KINDS[kind][0]
         own = 100 * stn + et
         bias = slot.get(own)
@@ -71,7 +70,7 @@ def build_nonlinear_graph(ls: LinearSystem, nom, layout: KeyLayout | None = None
         loc_specs = tuple(slot.get(100 * stn + t) for t in (7, 8, 9))
         location = loc_specs if any(s is not None for s in loc_specs) else None
         clock = slot.get(100 * stn + 10)
-        site = station_site(st)
+        site = (ls.sites or {}).get(stn) or station_site(station_by_number(stn))
         e = int(ls.obs_epoch[m])
         if measured is None:
             y = observe(kind, ls.obs_t[m:m + 1], ls.x_nom[e:e + 1], site, nom.frame,
