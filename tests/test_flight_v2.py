@@ -260,18 +260,17 @@ def test_schema_doc_lists_every_dataset(sim_file):
 
 
 def test_reconstruct_clock_with_range_rate():
-    """A case that estimates station 1's clock while station 1 reports range rate: the rate's
-    clock term (y + y_dot dt, y_dot from the telemetered acceleration and gravity) is in the
-    fit; it converges with chi2 / dof within 4 sigma of 1 and the clock (truth 0 in the data)
-    within 4 sigma of 0."""
-    from pfep_graph.model.cases import get_case
-
+    """Station 1 reports range rate and its clock is both in the truth (simulate applies it,
+    y_dot from the true acceleration) and estimated (the default model estimates every
+    station's clock): the rate's clock term (y + y_dot dt, y_dot from the telemetered
+    acceleration and gravity) is in the fit; chi2 / dof within 4 sigma of 1 and the clock
+    within 4 sigma of the truth."""
     sts = [OwnRadar(station_by_number(1), number=1, ident="CNV-FPS16", label="Cape Kennedy FPS-16"),
            station_by_number(3), station_by_number(4)]
-    case = replace(get_case("reconstruction"), name="rr_clock", tracking=get_case("reconstruction").tracking
-                   + (110,))
-    f = simulate(seed=4, stations=sts, errors={110: 0.0})
-    rec = reconstruct(f, case=case)
+    f = simulate(seed=4, stations=sts)
+    truth = dict(zip(f.truth["tracking_code"].tolist(), f.truth["tracking_bias"].tolist()))
+    assert 110 in truth and "range_rate" in set(f.radar_kind[f.radar_station == 1])
+    rec = reconstruct(f)
     assert abs(rec.chi2 / rec.dof - 1) < 4 * np.sqrt(2 / rec.dof)
     i = [p.id for p in rec.params].index(110)
-    assert abs(rec.estimate[i]) < 4 * rec.sigma[i]
+    assert abs(rec.estimate[i] - truth[110]) < 4 * rec.sigma[i]

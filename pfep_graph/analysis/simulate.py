@@ -167,8 +167,10 @@ def _radar_rows(nom, case: Case, opts: SimulationOptions, rng, stations, x_true,
             continue
         for kind in _station_observables(st):
             et = KINDS[kind][0]
+            clock = bias_true.get((num, 10))
+            acc = _true_accel(ts, x_true, kk) if KINDS[kind][2] and clock is not None else None
             y = observe(kind, ts[kk], x_true[kk], site, nom.frame, loc_err_m=loc_true[num],
-                        bias=bias_true.get((num, et), 0.0), clock_s=bias_true.get((num, 10)),
+                        bias=bias_true.get((num, et), 0.0), clock_s=clock, accel_li_m_s2=acc,
                         jacobians=False).y
             sig = random_sigma(st, kind) * conv * case.tracking_sigma_factor * case.random_sigma_factor
             y = y + rng.normal(0.0, sig, y.size)
@@ -180,6 +182,15 @@ def _radar_rows(nom, case: Case, opts: SimulationOptions, rng, stations, x_true,
             rows_v.append(y)
             rows_sig.append(np.full(kk.size, sig))
     return rows_t, rows_s, rows_k, rows_v, rows_sig
+
+
+def _true_accel(ts, x_true, kk):
+    """The true acceleration (li, (n, 3)) at samples ``kk``: central differences of the true
+    velocity (one-sided at the ends); the clock term of a rate observable is first order in
+    the clock error, so the O(h^2) difference error is negligible."""
+    lo = np.clip(kk - 1, 0, ts.size - 1)
+    hi = np.clip(kk + 1, 0, ts.size - 1)
+    return (x_true[hi, 3:] - x_true[lo, 3:]) / (ts[hi] - ts[lo])[:, None]
 
 
 def _station_observables(st) -> tuple:

@@ -50,34 +50,36 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..data.flight import ON_GRID_TOLERANCE_S, Flight, with_fix_rows
-from ..data.report_tables import station_by_number
 from ..errors import ConvergenceError, InputError
 from ..model.cases import Case, get_case
 from ..model.data_model import estimation_model, observed_channels, tracking_from_data
-from ..model.gnss import receiver_params
 from ..model.parameters import (
-    SIGMA_CONVENTION_FACTOR,
     coefficient_scale,
     initial_state_covariance,
     process_noise_psd,
     tracking_params,
 )
 from ..physics.dynamics import integrate_telemetry, propagate_spans
-from ..physics.gravity import gravity
 from ..physics.observables import (
     ANGLE_KINDS,
-    FIX_BIAS_TYPES,
     FIX_KINDS,
     KINDS,
     Site,
     observe,
-    observe_fix,
     wrap_angle,
 )
 from . import adequacy, graph
 from .discretisation import piecewise_constant_floor
 from .g_sensitive_scale import resolve_g_scale
-from .linear_system import MAX_G, LinearSystem, fill_bias_columns, fill_fix_columns
+from .linear_system import MAX_G, LinearSystem, fill_bias_columns
+from .observation_rows import (  # noqa: F401  (velocity_quantisation: part of this module's API)
+    accel_li,
+    fix_model,
+    own_codes,
+    receiver_bias_params,
+    station_label,
+    velocity_quantisation,
+)
 
 HUBER_K = 1.5
 EDIT_SIGMA = 5.0
@@ -157,22 +159,6 @@ def _epochs(flight: Flight, grid_s: float = 1.0):
     return ep, k
 
 
-def _receiver_params(case: Case, flight: Flight, receivers=()) -> tuple:
-    """Bias parameters of the flight's GNSS receivers that ``receivers`` give prior sigmas
-    for (matched by identifier, renumbered as the flight numbers them)."""
-    known = {r[0]: n for n, r in flight.receivers.items()}
-    mine = [replace(rc, number=known[rc.ident]) for rc in receivers if rc.ident in known]
-    conv = SIGMA_CONVENTION_FACTOR[case.sigma_convention]
-    return tuple(receiver_params(mine, conv * case.tracking_sigma_factor))
-
-
-def _own_codes(flight: Flight) -> np.ndarray:
-    """Measurement-bias code of every row (the x-axis bias of a GNSS fix's rows)."""
-    et = np.array([FIX_BIAS_TYPES[k][0] if k in FIX_KINDS else KINDS[k][0] for k in flight.radar_kind],
-                  dtype=int)
-    return flight.radar_station * 100 + et
-
-
 @dataclass(frozen=True)
 class _Fit:
     """What stays fixed while Gauss-Newton iterates on one flight."""
@@ -219,7 +205,7 @@ def _setup(flight: Flight, case: Case, grid_s: float, extra=(), receivers=()) ->
     reconstruction (``extra``: tracking parameters appended to the model, for
     the adequacy tests' candidates; ``receivers``: GNSS receiver bias priors)."""
     params, reasons, left_out = estimation_model(case, flight)
-    rp = _receiver_params(case, flight, receivers)
+    rp = receiver_bias_params(case, flight, receivers)
     params = params + rp + tuple(extra)
     reasons = tuple(reasons) + tuple(f"{p.name}: a bias of each GNSS fix kind the receiver reports "
                                      "(prior from the receiver)" for p in rp)
@@ -238,7 +224,7 @@ def _setup(flight: Flight, case: Case, grid_s: float, extra=(), receivers=()) ->
     # the state at liftoff is known: the pad, turning with the Earth
     r0 = flight.frame.r_pad_li_m
     x0 = np.hstack([r0, np.cross(flight.frame.omega_li_rad_s, r0)])
-    own_code = _own_codes(flight)
+    own_code = own_codes(flight)
     trk_index = {p.id: i - ng for i, p in enumerate(params) if p.kind == "tracking"}
     return _Fit(flight=flight, case=case, params=params, ng=ng, programs=programs, sig=sig, coef=coef,
                 p0_x=initial_state_covariance(case), psd=process_noise_psd(case), ep=ep,
@@ -484,7 +470,7 @@ def reconstruct(flight: Flight, case: str | Case = "reconstruction", robust: str
         raise InputError(f"case {case.name!r} is tracking-only (telemetry = false); a reconstruction "
                          "integrates the flight's telemetry: choose a case with telemetry")
     flight = with_fix_rows(velocity_quantisation(flight))
-    fit = _setup(flight, case, grid_s, receivers)
+    fit = _setup(flight, case, grid_s, receivers=receivers)
     # initial: the telemetry alone, from the pad (the state at liftoff is known)
     x = integrate_telemetry(fit.x0, flight.telemetry, flight.frame.pole_li, samples=fit.ep)
     st = _FitState(x=x, b=np.zeros(len(fit.params)), used=np.ones(flight.n_obs, dtype=bool),
@@ -502,31 +488,6 @@ def reconstruct(flight: Flight, case: str | Case = "reconstruction", robust: str
     rec.adequacy = _assess(fit, st, rec, false_alarm_rate)
     rec.timings["total_s"] = time.perf_counter() - t_start
     return rec
-
-
-def velocity_quantisation(flight: Flight) -> Flight:
-    """The flight with the telemetry quantisation in the random error of its velocity
-    observables: the velocity integrated from quantised increments is off by that sample's
-    rounding error (uniform over one pulse q: variance q^2 / 12 per axis, independent from
-    sample to sample, see :func:`quantisation_covariance`), which the dynamics factors do
-    not carry. A range rate (velocity partial: the unit line of sight) gets sigma^2 + q^2 /
-    12, a GNSS velocity fix C + q^2 / 12 I; position-type observables see only the
-    integrated error (variance t h q^2 / 12, centimetres), left out. Measured on a
-    simulated flight (q = 0.05 m/s, range-rate sigma 0.02 m/s): normalised range-rate RMS
-    1.2 without the term, 0.97 with it (1.0 with q = 0)."""
-    q = float(flight.quantum_m_s)
-    if q <= 0:
-        return flight
-    v = q * q / 12.0
-    sig = flight.radar_sigma.copy()
-    rr = flight.radar_kind == "range_rate"
-    sig[rr] = np.sqrt(sig[rr] ** 2 + v)
-    gnss = flight.gnss
-    if gnss is not None:
-        cov = np.array(gnss.covariance, dtype=float)
-        cov[gnss.kind == "gnss_velocity"] += v * np.eye(3)
-        gnss = replace(gnss, covariance=cov)
-    return replace(flight, radar_sigma=sig, gnss=gnss)
 
 
 def quantisation_covariance(t_s, h_s: float, quantum_m_s: float) -> np.ndarray:
@@ -589,7 +550,7 @@ def _radar_model(flight, x, b, ng, sig, trk_index, obs_epoch, frame, jacobians: 
 
     for st, kind, sel in groups.groups:
         if kind in FIX_KINDS:
-            _fix_model(flight, x, value, kind, st, sel, obs_epoch, frame, groups, trk_index, resid,
+            fix_model(flight, x, value, kind, st, sel, obs_epoch, frame, groups, trk_index, resid,
                        (h_rows, g_idx, g_val) if jacobians else None)
             continue
         site = Site(*flight.stations[st])
@@ -599,7 +560,7 @@ def _radar_model(flight, x, b, ng, sig, trk_index, obs_epoch, frame, jacobians: 
         ob = observe(kind, flight.radar_t_s[sel], x[obs_epoch[sel]], site, frame, loc_err_m=loc,
                      bias=value(100 * st + KINDS[kind][0]), clock_s=None if rate else clock,
                      jacobians=jacobians, ecef_R_li=groups.rot[sel],
-                     accel_li_m_s2=_accel_li(flight, x[obs_epoch[sel]], sel) if rate else None)
+                     accel_li_m_s2=accel_li(flight, x[obs_epoch[sel]], sel) if rate else None)
         if rate:          # y + y_dot dt; partials at dt = 0 (dt's own terms are second order)
             ob.y = ob.y + ob.g_clock * clock
         r = ob.y - flight.radar_value[sel]
@@ -610,44 +571,6 @@ def _radar_model(flight, x, b, ng, sig, trk_index, obs_epoch, frame, jacobians: 
     if jacobians:
         return resid, h_rows, g_idx, g_val
     return resid
-
-
-def _accel_li(flight, x_rows, sel):
-    """The vehicle's acceleration (li, (n, 3)) at rows ``sel``: the telemetered sensed
-    acceleration of the interval from the row's sample (the last interval at the end) plus
-    gravity at the state; the clock partial of a rate observable (a first-order term)."""
-    tel = flight.telemetry
-    k = np.clip(np.searchsorted(tel.t_s, flight.radar_t_s[sel] - 1e-7), 0, tel.h_s.size - 1)
-    return tel.dv_pi_m_s[k] / tel.h_s[k][:, None] + gravity(x_rows[:, :3], flight.frame.pole_li)
-
-
-def _fix_model(flight, x, value, kind, rcv, sel, obs_epoch, frame, groups, trk_index, resid, jac):
-    """Whitened residuals (and rows, into ``jac`` = (h_rows, g_idx, g_val)) of the GNSS fix
-    rows ``sel`` of receiver ``rcv``: model W (f(x) + b), the bias (and clock) at their
-    current values."""
-    codes = [100 * rcv + et for et in FIX_BIAS_TYPES[kind]]
-    bias = np.array([value(c) for c in codes])
-    clock = value(100 * rcv + 10) if 100 * rcv + 10 in trk_index else None
-    rate = kind == "gnss_velocity" and clock is not None
-    ob = observe_fix(kind, flight.radar_t_s[sel], x[obs_epoch[sel]], frame, bias=bias,
-                     clock_s=None if rate else clock, jacobians=jac is not None, ecef_R_li=groups.rot[sel],
-                     accel_li_m_s2=_accel_li(flight, x[obs_epoch[sel]], sel) if rate else None)
-    if rate:
-        ob.y = ob.y + ob.g_clock * clock
-    w = groups.w[sel]
-    resid[sel] = np.sum(w * ob.y, axis=1) - flight.radar_value[sel]
-    if jac is not None:
-        h_rows, g_idx, g_val = jac
-        h_rows[sel] = np.einsum("mi,mij->mj", w, ob.h)
-        fill_fix_columns(g_idx, g_val, sel, rcv, kind, w, ob.g_clock, trk_index)
-
-
-def _station_label(flight, num: int) -> str:
-    """Readable name of a station or receiver of the flight."""
-    if num in flight.receivers:
-        return flight.receivers[num][1] or flight.receivers[num][0]
-    names = getattr(flight, "station_names", {}) or {}
-    return names.get(num) or station_by_number(num).label
 
 
 def residual_statistics(rec: Reconstruction) -> list:
@@ -662,7 +585,7 @@ def residual_statistics(rec: Reconstruction) -> list:
             if not sel.any():
                 continue
             z = r["normalized"][sel]
-            out.append({"station": int(num), "label": _station_label(rec.flight, int(num)), "kind": kind,
+            out.append({"station": int(num), "label": station_label(rec.flight, int(num)), "kind": kind,
                         "n": int(sel.sum()), "mean": float(z.mean()), "rms": float(np.sqrt(np.mean(z**2))),
                         "max_abs": float(np.abs(z).max()),
                         "edited": int(((r["station"] == num) & (r["kind"] == kind) & ~r["used"]).sum())})

@@ -179,8 +179,7 @@ def validate(c: Case) -> None:
             raise CaseError(f"{where}: observable {k!r} unknown; choose from {', '.join(KINDS)}")
         if k not in DEFAULT_KINDS + ("range_rate",):
             raise CaseError(f"{where}: observable {k!r}: Table 5-2 gives random errors only for "
-                            "range, azimuth and elevation (range_rate: for stations that give "
-                            "its sigma, a mission's)")
+                            "range, azimuth and elevation (range_rate: from a mission's stations)")
     if not c.observables:
         raise CaseError(f"{where}: observables is empty")
     if c.sigma_convention not in ("report", "physical"):

@@ -53,7 +53,12 @@ def _prior_sigma(station, error_type) -> float | None:
 
 
 def _candidates(station, kinds: dict):
-    """(code, reason) of every tracking parameter the data of one station call for."""
+    """(code, reason) of every tracking parameter the data of one station call for. GNSS
+    fixes (a receiver on the vehicle, not a ground station: no location, its biases need the
+    receiver's priors) call for none here."""
+    kinds = {k: n for k, n in kinds.items() if k in KINDS}
+    if not kinds:
+        return []
     label = _label(station)
     out = []
     for kind in sorted(kinds, key=lambda k: KINDS[k][0]):
