@@ -31,6 +31,12 @@ The estimation model comes from the case; a ``tracking_model = "data"`` case
 (the default ``reconstruction``) takes its tracking parameters from the
 flight's data (:mod:`pfep_graph.model.data_model`).
 
+GNSS fixes enter as three whitened scalar rows each (:func:`.data.flight.with_fix_rows`:
+value (W y)_c, sigma 1, model W (f(x) + b)); their residuals are whitened too. A
+receiver's position / velocity biases are estimated when ``receivers`` give their prior
+sigmas (:class:`pfep_graph.model.gnss.GnssReceiver`, matched to the flight's receivers by
+identifier).
+
 Outputs (:class:`Reconstruction`): best-estimate trajectory with its
 covariance, each source's and bias's estimate and sigma, normalised
 residuals per station and observable, the chi-square of the fit,
@@ -43,19 +49,38 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..data.flight import ON_GRID_TOLERANCE_S, Flight
-from ..data.report_tables import station_by_number
+from ..data.flight import ON_GRID_TOLERANCE_S, Flight, with_fix_rows
 from ..errors import ConvergenceError, InputError
 from ..model.cases import Case, get_case
 from ..model.data_model import estimation_model, observed_channels, tracking_from_data
-from ..model.parameters import coefficient_scale, initial_state_covariance, process_noise_psd, tracking_params
+from ..model.parameters import (
+    coefficient_scale,
+    initial_state_covariance,
+    process_noise_psd,
+    tracking_params,
+)
 from ..physics.dynamics import integrate_telemetry, propagate_spans
-from ..physics.observables import ANGLE_KINDS, KINDS, Site, observe, wrap_angle
+from ..physics.observables import (
+    ANGLE_KINDS,
+    FIX_KINDS,
+    KINDS,
+    Site,
+    observe,
+    wrap_angle,
+)
 from . import adequacy, graph
 from .discretisation import piecewise_constant_floor
 from .g_sensitive_scale import resolve_g_scale
 from .linear_system import MAX_G, LinearSystem, fill_bias_columns
 from .threads import small_matrix
+from .observation_rows import (  # noqa: F401  (velocity_quantisation: part of this module's API)
+    accel_li,
+    fix_model,
+    own_codes,
+    receiver_bias_params,
+    station_label,
+    velocity_quantisation,
+)
 
 HUBER_K = 1.5
 EDIT_SIGMA = 5.0
@@ -176,12 +201,15 @@ class _FitState:
     warnings: list = field(default_factory=list)
 
 
-def _setup(flight: Flight, case: Case, grid_s: float, extra=()) -> _Fit:
+def _setup(flight: Flight, case: Case, grid_s: float, extra=(), receivers=()) -> _Fit:
     """Parameters, priors, epochs and per-measurement bookkeeping of a
     reconstruction (``extra``: tracking parameters appended to the model, for
-    the adequacy tests' candidates)."""
+    the adequacy tests' candidates; ``receivers``: GNSS receiver bias priors)."""
     params, reasons, left_out = estimation_model(case, flight)
-    params = params + tuple(extra)
+    rp = receiver_bias_params(case, flight, receivers)
+    params = params + rp + tuple(extra)
+    reasons = tuple(reasons) + tuple(f"{p.name}: a bias of each GNSS fix kind the receiver reports "
+                                     "(prior from the receiver)" for p in rp)
     ng = sum(1 for p in params if p.kind == "guidance")
     programs = tuple(p.id for p in params[:ng])
     sig = np.array([p.sigma for p in params])
@@ -197,8 +225,7 @@ def _setup(flight: Flight, case: Case, grid_s: float, extra=()) -> _Fit:
     # the state at liftoff is known: the pad, turning with the Earth
     r0 = flight.frame.r_pad_li_m
     x0 = np.hstack([r0, np.cross(flight.frame.omega_li_rad_s, r0)])
-    kind_type = np.array([KINDS[k][0] for k in flight.radar_kind])
-    own_code = flight.radar_station * 100 + kind_type
+    own_code = own_codes(flight)
     trk_index = {p.id: i - ng for i, p in enumerate(params) if p.kind == "tracking"}
     return _Fit(flight=flight, case=case, params=params, ng=ng, programs=programs, sig=sig, coef=coef,
                 p0_x=liftoff_covariance(case, flight.quantum_m_s), psd=process_noise_psd(case), ep=ep,
@@ -438,7 +465,7 @@ def _assess(fit: _Fit, st: _FitState, rec: Reconstruction, alpha: float) -> dict
 def reconstruct(flight: Flight, case: str | Case = "reconstruction", robust: str | None = None,
                 edit_sigma: float | None = EDIT_SIGMA, max_iter: int = 12, tol: float = 1e-3,
                 grid_s: float = 1.0, progress=None,
-                false_alarm_rate: float = adequacy.FALSE_ALARM_RATE) -> Reconstruction:
+                false_alarm_rate: float = adequacy.FALSE_ALARM_RATE, receivers=()) -> Reconstruction:
     """Reconstruct a flight: best-estimate trajectory, error sources and
     tracking biases with their covariances (see the module docstring). All of
     it (linearisation, elimination, separability and adequacy diagnostics:
@@ -461,6 +488,8 @@ def reconstruct(flight: Flight, case: str | Case = "reconstruction", robust: str
     false_alarm_rate : float
         Family-wise false-alarm rate of the model-adequacy tests
         (:mod:`.adequacy`); the result's ``adequacy`` holds them.
+    receivers : sequence of GnssReceiver
+        Prior sigmas of the flight's GNSS receivers' biases (matched by identifier).
     """
     t_start = time.perf_counter()
     case = get_case(case) if isinstance(case, str) else case
@@ -469,7 +498,8 @@ def reconstruct(flight: Flight, case: str | Case = "reconstruction", robust: str
     if not case.telemetry:
         raise InputError(f"case {case.name!r} is tracking-only (telemetry = false); a reconstruction "
                          "integrates the flight's telemetry: choose a case with telemetry")
-    fit = _setup(flight, case, grid_s)
+    flight = with_fix_rows(velocity_quantisation(flight))
+    fit = _setup(flight, case, grid_s, receivers=receivers)
     # initial: the telemetry alone, from the pad (the state at liftoff is known)
     x = integrate_telemetry(fit.x0, flight.telemetry, flight.frame.pole_li, samples=fit.ep)
     st = _FitState(x=x, b=np.zeros(len(fit.params)), used=np.ones(flight.n_obs, dtype=bool),
@@ -540,6 +570,7 @@ class _RadarGroups:
 
     def __init__(self, flight, frame):
         self.rot = np.swapaxes(frame.li_R_ecef(flight.radar_t_s), -1, -2)
+        self.w = flight.radar_w           # whitening rows of GNSS fix rows (None: no fix)
         self.groups = []
         for num in np.unique(flight.radar_station):
             at = flight.radar_station == num
@@ -567,12 +598,20 @@ def _radar_model(flight, x, b, ng, sig, trk_index, obs_epoch, frame, jacobians: 
         return b[ng + trk_index[code]] * sig[ng + trk_index[code]] if code in trk_index else 0.0
 
     for st, kind, sel in groups.groups:
+        if kind in FIX_KINDS:
+            fix_model(flight, x, value, kind, st, sel, obs_epoch, frame, groups, trk_index, resid,
+                       (h_rows, g_idx, g_val) if jacobians else None)
+            continue
         site = Site(*flight.stations[st])
         loc = np.array([value(100 * st + lt) for lt in (7, 8, 9)])
         clock = value(100 * st + 10) if 100 * st + 10 in trk_index else None
+        rate = KINDS[kind][2] and clock is not None     # a rate's clock term needs the acceleration
         ob = observe(kind, flight.radar_t_s[sel], x[obs_epoch[sel]], site, frame, loc_err_m=loc,
-                     bias=value(100 * st + KINDS[kind][0]), clock_s=clock, jacobians=jacobians,
-                     ecef_R_li=groups.rot[sel])
+                     bias=value(100 * st + KINDS[kind][0]), clock_s=None if rate else clock,
+                     jacobians=jacobians, ecef_R_li=groups.rot[sel],
+                     accel_li_m_s2=accel_li(flight, x[obs_epoch[sel]], sel) if rate else None)
+        if rate:          # y + y_dot dt; partials at dt = 0 (dt's own terms are second order)
+            ob.y = ob.y + ob.g_clock * clock
         r = ob.y - flight.radar_value[sel]
         resid[sel] = wrap_angle(r) if kind in ANGLE_KINDS else r
         if jacobians:
@@ -587,13 +626,15 @@ def residual_statistics(rec: Reconstruction) -> list:
     """Normalised residuals per station and observable: count, mean, RMS, max."""
     r = rec.residuals
     out = []
+    kinds = [k for k in ("range", "azimuth", "elevation", "range_rate") + FIX_KINDS
+             if np.any(r["kind"] == k)]
     for num in np.unique(r["station"]):
-        for kind in ("range", "azimuth", "elevation"):
+        for kind in kinds:
             sel = (r["station"] == num) & (r["kind"] == kind) & r["used"]
             if not sel.any():
                 continue
             z = r["normalized"][sel]
-            out.append({"station": int(num), "label": station_by_number(int(num)).label, "kind": kind,
+            out.append({"station": int(num), "label": station_label(rec.flight, int(num)), "kind": kind,
                         "n": int(sel.sum()), "mean": float(z.mean()), "rms": float(np.sqrt(np.mean(z**2))),
                         "max_abs": float(np.abs(z).max()),
                         "edited": int(((r["station"] == num) & (r["kind"] == kind) & ~r["used"]).sum())})
