@@ -274,3 +274,22 @@ def test_reconstruct_clock_with_range_rate():
     assert abs(rec.chi2 / rec.dof - 1) < 4 * np.sqrt(2 / rec.dof)
     i = [p.id for p in rec.params].index(110)
     assert abs(rec.estimate[i] - truth[110]) < 4 * rec.sigma[i]
+
+
+def test_receiver_biases_from_the_data(sim_file):
+    """The estimation model from the data: a receiver present in the flight gets a bias of
+    each fix kind it reports when its error model is given, and is held at zero and reported
+    (left_out, with the reason) when not; each whitened GNSS component is a channel of the
+    adequacy tests."""
+    f = flight.read_file(sim_file)
+    with_model = reconstruct(f, receivers=(RECEIVER,))
+    ids = [p.id for p in with_model.params]
+    assert [c for c in ids if c // 100 == 11] == [1119, 1120, 1121, 1122, 1123, 1124]
+    i = ids.index(1119)
+    assert "GNSS-1 reports" in with_model.reasons[i] and "gnss_position fixes" in with_model.reasons[i]
+    without = reconstruct(f)
+    assert not [c for c in (p.id for p in without.params) if c // 100 == 11]
+    held = [d for d in without.left_out if d["code"] // 100 == 11]
+    assert len(held) == 6 and all("no prior sigma" in d["reason"] for d in held)
+    chans = {(t["station"], t["observable"]) for t in with_model.adequacy["channels"]}
+    assert {(11, f"{k}:{c}") for k in ("gnss_position", "gnss_velocity") for c in range(3)} <= chans

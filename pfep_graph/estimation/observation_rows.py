@@ -1,7 +1,7 @@
 """Rows of a reconstruction beyond the radar's scalar model (:mod:`.reconstruct`): GNSS fixes as
 whitened rows (:func:`fix_model`), the clock term of rate observables (:func:`accel_li`), the
-telemetry quantisation in velocity observables (:func:`velocity_quantisation`), the receivers'
-bias parameters and the measurement-bias code of every row (docs/design.md, "Range rate and
+telemetry quantisation in velocity observables (:func:`velocity_quantisation`) and the
+measurement-bias code of every row (docs/design.md, "Range rate and
 GNSS fixes")."""
 from __future__ import annotations
 
@@ -11,21 +11,23 @@ import numpy as np
 
 from ..data.flight import Flight
 from ..data.report_tables import station_by_number
-from ..model.cases import Case
-from ..model.gnss import receiver_params
-from ..model.parameters import SIGMA_CONVENTION_FACTOR
 from ..physics.gravity import gravity
 from ..physics.observables import FIX_BIAS_TYPES, FIX_KINDS, KINDS, observe_fix
 from .linear_system import fill_fix_columns
 
 
-def receiver_bias_params(case: Case, flight: Flight, receivers=()) -> tuple:
-    """Bias parameters of the flight's GNSS receivers that ``receivers`` give prior sigmas
-    for (matched by identifier, renumbered as the flight numbers them)."""
-    known = {r[0]: n for n, r in flight.receivers.items()}
-    mine = [replace(rc, number=known[rc.ident]) for rc in receivers if rc.ident in known]
-    conv = SIGMA_CONVENTION_FACTOR[case.sigma_convention]
-    return tuple(receiver_params(mine, conv * case.tracking_sigma_factor))
+def channel_kinds(flight: Flight) -> np.ndarray:
+    """The observable of every row as the model-adequacy tests see channels: a GNSS fix's
+    rows as ``gnss_position:c`` / ``gnss_velocity:c``, c = 0, 1, 2 its whitened component
+    (row c of W = L^-1 ends in column c), so each component is a channel of its own;
+    the radar's rows as their kind."""
+    kind = np.asarray(flight.radar_kind).astype(object)
+    if flight.radar_w is None:
+        return kind.astype(str)
+    fix = np.isin(kind.astype(str), FIX_KINDS)
+    comp = np.array([int(np.max(np.nonzero(w)[0])) if f else 0 for w, f in zip(flight.radar_w, fix)])
+    kind[fix] = [f"{k}:{c}" for k, c in zip(kind[fix], comp[fix])]
+    return kind.astype(str)
 
 
 def own_codes(flight: Flight) -> np.ndarray:

@@ -75,9 +75,9 @@ from .linear_system import MAX_G, LinearSystem, fill_bias_columns
 from .threads import small_matrix
 from .observation_rows import (  # noqa: F401  (velocity_quantisation: part of this module's API)
     accel_li,
+    channel_kinds,
     fix_model,
     own_codes,
-    receiver_bias_params,
     station_label,
     velocity_quantisation,
 )
@@ -205,11 +205,8 @@ def _setup(flight: Flight, case: Case, grid_s: float, extra=(), receivers=()) ->
     """Parameters, priors, epochs and per-measurement bookkeeping of a
     reconstruction (``extra``: tracking parameters appended to the model, for
     the adequacy tests' candidates; ``receivers``: GNSS receiver bias priors)."""
-    params, reasons, left_out = estimation_model(case, flight)
-    rp = receiver_bias_params(case, flight, receivers)
-    params = params + rp + tuple(extra)
-    reasons = tuple(reasons) + tuple(f"{p.name}: a bias of each GNSS fix kind the receiver reports "
-                                     "(prior from the receiver)" for p in rp)
+    params, reasons, left_out = estimation_model(case, flight, receivers)
+    params = params + tuple(extra)
     ng = sum(1 for p in params if p.kind == "guidance")
     programs = tuple(p.id for p in params[:ng])
     sig = np.array([p.sigma for p in params])
@@ -451,7 +448,8 @@ def _channel_moments(st: _FitState, chans) -> dict | None:
 def _assess(fit: _Fit, st: _FitState, rec: Reconstruction, alpha: float) -> dict:
     """The model-adequacy tests of a reconstruction, each flag with its suggestion."""
     r = rec.residuals
-    chans = adequacy.channels(r["t_s"], r["station"], r["kind"], r["normalized"], r["used"])
+    chans = adequacy.channels(r["t_s"], r["station"], channel_kinds(fit.flight), r["normalized"],
+                              r["used"])
     res = adequacy.run_tests(rec.chi2, rec.dof, chans, alpha, _channel_moments(st, chans))
     if res["flags"]:
         flagged = {f["station"] for f in res["flags"]}

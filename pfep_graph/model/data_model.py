@@ -17,9 +17,10 @@ from dataclasses import replace
 import numpy as np
 
 from ..data.report_tables import ERROR_TYPES, station_by_number
-from ..physics.observables import KINDS
+from ..physics.observables import FIX_KINDS, KINDS
 from .cases import Case
-from .parameters import Param, guidance_prior_sigmas, tracking_params
+from .gnss import receiver_params
+from .parameters import SIGMA_CONVENTION_FACTOR, Param, guidance_prior_sigmas, tracking_params
 
 LOCATION_AXES = {7: "north", 8: "east", 9: "up"}
 CLOCK_TYPE = 10
@@ -103,7 +104,37 @@ def tracking_from_data(case: Case, channels: dict):
     return tuple(sorted(codes)), reasons, left_out
 
 
-def estimation_model(case: Case, flight):
+def receiver_biases(case: Case, flight, receivers=()):
+    """The bias parameters of every GNSS receiver present in a flight's data: a position /
+    velocity bias (ECEF x, y, z) of each fix kind the receiver reports, with the prior sigma
+    of its error model in ``receivers`` (:class:`.gnss.GnssReceiver`, matched by identifier);
+    a receiver without one is held at zero and reported. Returns (params, reasons, left_out)."""
+    given = {rc.ident: rc for rc in receivers}
+    chans = observed_channels(flight)
+    factor = SIGMA_CONVENTION_FACTOR[case.sigma_convention] * case.tracking_sigma_factor
+    params, reasons, left_out = [], [], []
+    for num in sorted(flight.receivers):
+        rid = flight.receivers[num][0]
+        kinds = {k: n for k, n in chans.get(num, {}).items() if k in FIX_KINDS}
+        if not kinds and flight.gnss is not None:
+            ks, n = np.unique(flight.gnss.kind[flight.gnss.receiver == num], return_counts=True)
+            kinds = {str(k): int(c) for k, c in zip(ks, n)}
+        rc = given.get(rid)
+        for kind in sorted(kinds):
+            if rc is None or kind not in rc.kinds or rc.bias_sigma(kind) <= 0:
+                for et in (19, 20, 21) if kind == "gnss_position" else (22, 23, 24):
+                    left_out.append({"code": 100 * num + et, "reason": f"{rid} {ERROR_TYPES[et]}: no prior "
+                                     "sigma of the receiver's bias; held at zero (give the receiver's "
+                                     "error model: reconstruct(..., receivers=), a mission)"})
+                continue
+            mine = receiver_params([replace(rc, number=num, kinds=(kind,))], factor)
+            params += mine
+            reasons += [f"{rid} reports {kinds[kind]} {kind} fixes: a bias of each fix kind a "
+                        "receiver reports" for _ in mine]
+    return params, reasons, left_out
+
+
+def estimation_model(case: Case, flight, receivers=()):
     """Every parameter a reconstruction of ``flight`` with ``case`` estimates
     or considers, with why.
 
@@ -111,7 +142,8 @@ def estimation_model(case: Case, flight):
     -------
     params : tuple of Param
         Guidance sources (program order), then tracking parameters (code
-        order) of stations present in the flight.
+        order) of stations present in the flight, then the biases of its GNSS
+        receivers that ``receivers`` give priors for (:func:`receiver_biases`).
     reasons : tuple of str
         One sentence per parameter, aligned with ``params``.
     left_out : list of dict
@@ -132,5 +164,6 @@ def estimation_model(case: Case, flight):
                     + (" (neglected: considered, not estimated)" if p.neglected else "")
                     for p in tracking]
         left_out = []
-    params: tuple[Param, ...] = tuple(guidance) + tuple(tracking)
-    return params, tuple(g_reason + t_reason), left_out
+    r_params, r_reason, r_left = receiver_biases(case, flight, receivers)
+    params: tuple[Param, ...] = tuple(guidance) + tuple(tracking) + tuple(r_params)
+    return params, tuple(g_reason + t_reason + r_reason), list(left_out) + r_left
