@@ -1,4 +1,5 @@
-"""Rows of a reconstruction beyond the radar's scalar model (:mod:`.reconstruct`): GNSS fixes as
+"""The measurement rows of a reconstruction (:mod:`.reconstruct`): the radar model of every
+row at the current estimate (:func:`radar_model`, :class:`RadarGroups`), GNSS fixes as
 whitened rows (:func:`fix_model`), the clock term of rate observables (:func:`accel_li`), the
 telemetry quantisation in velocity observables (:func:`velocity_quantisation`) and the
 measurement-bias code of every row (docs/design.md, "Range rate and
@@ -12,8 +13,17 @@ import numpy as np
 from ..data.flight import Flight
 from ..data.report_tables import station_by_number
 from ..physics.gravity import gravity
-from ..physics.observables import FIX_BIAS_TYPES, FIX_KINDS, KINDS, observe_fix
-from .linear_system import fill_fix_columns
+from ..physics.observables import (
+    ANGLE_KINDS,
+    FIX_BIAS_TYPES,
+    FIX_KINDS,
+    KINDS,
+    Site,
+    observe,
+    observe_fix,
+    wrap_angle,
+)
+from .linear_system import MAX_G, fill_bias_columns, fill_fix_columns
 
 
 def channel_kinds(flight: Flight) -> np.ndarray:
@@ -98,3 +108,62 @@ def station_label(flight, num: int) -> str:
         return flight.receivers[num][1] or flight.receivers[num][0]
     names = getattr(flight, "station_names", {}) or {}
     return names.get(num) or station_by_number(num).label
+
+
+class RadarGroups:
+    """What the radar model needs that does not change between iterations:
+    the measurements of each (station, observable) and the rotation li ->
+    ECEF at every radar time (computed once per reconstruction)."""
+
+    def __init__(self, flight, frame):
+        self.rot = np.swapaxes(frame.li_R_ecef(flight.radar_t_s), -1, -2)
+        self.w = flight.radar_w           # whitening rows of GNSS fix rows (None: no fix)
+        self.groups = []
+        for num in np.unique(flight.radar_station):
+            at = flight.radar_station == num
+            for kind in np.unique(flight.radar_kind[at]):
+                self.groups.append((int(num), str(kind), np.nonzero(at & (flight.radar_kind == kind))[0]))
+
+
+def radar_model(flight, x, b, ng, sig, trk_index, obs_epoch, frame, jacobians: bool,
+                 groups: RadarGroups | None = None):
+    """Model minus measured for every radar measurement at (x, b) (angles
+    wrapped to (-pi, pi]) and, with ``jacobians``, the rows of the linear
+    system: state partials ``h`` (m, 6) and the bias columns ``g_idx`` /
+    ``g_val`` (m, MAX_G) in the tracking-parameter order of ``trk_index``,
+    filled as :func:`.linear_system.fill_bias_columns` fills them for the
+    covariance analysis (measurement bias, location errors, clock)."""
+    groups = groups or RadarGroups(flight, frame)
+    m = flight.n_obs
+    resid = np.zeros(m)
+    if jacobians:
+        h_rows = np.zeros((m, 6))
+        g_idx = -np.ones((m, MAX_G), dtype=int)
+        g_val = np.zeros((m, MAX_G))
+
+    def value(code):          # a tracking parameter's current value (SI), 0 if not in the case
+        return b[ng + trk_index[code]] * sig[ng + trk_index[code]] if code in trk_index else 0.0
+
+    for st, kind, sel in groups.groups:
+        if kind in FIX_KINDS:
+            fix_model(flight, x, value, kind, st, sel, obs_epoch, frame, groups, trk_index, resid,
+                       (h_rows, g_idx, g_val) if jacobians else None)
+            continue
+        site = Site(*flight.stations[st])
+        loc = np.array([value(100 * st + lt) for lt in (7, 8, 9)])
+        clock = value(100 * st + 10) if 100 * st + 10 in trk_index else None
+        rate = KINDS[kind][2] and clock is not None     # a rate's clock term needs the acceleration
+        ob = observe(kind, flight.radar_t_s[sel], x[obs_epoch[sel]], site, frame, loc_err_m=loc,
+                     bias=value(100 * st + KINDS[kind][0]), clock_s=None if rate else clock,
+                     jacobians=jacobians, ecef_R_li=groups.rot[sel],
+                     accel_li_m_s2=accel_li(flight, x[obs_epoch[sel]], sel) if rate else None)
+        if rate:          # y + y_dot dt; partials at dt = 0 (dt's own terms are second order)
+            ob.y = ob.y + ob.g_clock * clock
+        r = ob.y - flight.radar_value[sel]
+        resid[sel] = wrap_angle(r) if kind in ANGLE_KINDS else r
+        if jacobians:
+            h_rows[sel] = ob.h
+            fill_bias_columns(g_idx, g_val, sel, st, kind, ob, trk_index)
+    if jacobians:
+        return resid, h_rows, g_idx, g_val
+    return resid

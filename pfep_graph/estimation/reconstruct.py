@@ -60,24 +60,17 @@ from ..model.parameters import (
     tracking_params,
 )
 from ..physics.dynamics import integrate_telemetry, propagate_spans
-from ..physics.observables import (
-    ANGLE_KINDS,
-    FIX_KINDS,
-    KINDS,
-    Site,
-    observe,
-    wrap_angle,
-)
+from ..physics.observables import FIX_KINDS
 from . import adequacy, graph
 from .discretisation import piecewise_constant_floor
 from .g_sensitive_scale import resolve_g_scale
-from .linear_system import MAX_G, LinearSystem, fill_bias_columns
+from .linear_system import LinearSystem
 from .threads import small_matrix
 from .observation_rows import (  # noqa: F401  (velocity_quantisation: part of this module's API)
-    accel_li,
+    RadarGroups,
     channel_kinds,
-    fix_model,
     own_codes,
+    radar_model,
     station_label,
     velocity_quantisation,
 )
@@ -178,7 +171,7 @@ class _Fit:
     own_code: np.ndarray     # measurement-bias code of every radar measurement
     trk_index: dict          # tracking code -> index among the tracking parameters
     x0: np.ndarray           # the state at liftoff (known)
-    groups: object = None    # _RadarGroups: measurements per (station, observable), rotations
+    groups: object = None    # RadarGroups: measurements per (station, observable), rotations
     reasons: tuple = ()      # why each parameter is in the model
     left_out: tuple = ()     # parameters the data call for, held at zero (no prior sigma)
 
@@ -227,7 +220,7 @@ def _setup(flight: Flight, case: Case, grid_s: float, extra=(), receivers=()) ->
     return _Fit(flight=flight, case=case, params=params, ng=ng, programs=programs, sig=sig, coef=coef,
                 p0_x=liftoff_covariance(case, flight.quantum_m_s), psd=process_noise_psd(case), ep=ep,
                 obs_epoch=obs_epoch, own_code=own_code, trk_index=trk_index, x0=x0,
-                groups=_RadarGroups(flight, flight.frame), reasons=reasons, left_out=tuple(left_out))
+                groups=RadarGroups(flight, flight.frame), reasons=reasons, left_out=tuple(left_out))
 
 
 def _linearise(fit: _Fit, x, b):
@@ -239,7 +232,7 @@ def _linearise(fit: _Fit, x, b):
                                          flight.frame.pole_li, programs=fit.programs, e=e_si,
                                          psd_m2_s3=fit.psd, coef_scale=fit.coef)
     dyn_res = x[1:] - f_x
-    resid, h_rows, g_idx, g_val = _radar_model(flight, x, b, fit.ng, fit.sig, fit.trk_index, fit.obs_epoch,
+    resid, h_rows, g_idx, g_val = radar_model(flight, x, b, fit.ng, fit.sig, fit.trk_index, fit.obs_epoch,
                                                flight.frame, jacobians=True, groups=fit.groups)
     return dyn_res, phi, phi_u, q, resid, h_rows, g_idx, g_val
 
@@ -304,7 +297,7 @@ def _edit(fit: _Fit, st: _FitState, robust, round_: int, edit_sigma) -> bool:
     """Edit the residuals beyond ``edit_sigma`` at the converged point; True
     when the fit is to be repeated, False when it is final."""
     flight = fit.flight
-    r_now = _radar_model(flight, st.x, st.b, fit.ng, fit.sig, fit.trk_index, fit.obs_epoch, flight.frame,
+    r_now = radar_model(flight, st.x, st.b, fit.ng, fit.sig, fit.trk_index, fit.obs_epoch, flight.frame,
                          jacobians=False, groups=fit.groups)
     z = np.abs(r_now / flight.radar_sigma)
     new = (np.nonzero(st.used & (z > edit_sigma))[0] if edit_sigma is not None
@@ -361,7 +354,7 @@ def _result(fit: _Fit, st: _FitState, t_start: float) -> Reconstruction:
     added = (quantisation_covariance(t_ep, float(np.median(tel.h_s)), flight.quantum_m_s)
              + piecewise_constant_floor(tel.t_s, tel.dv_pi_m_s, fit.ep))
     p_x = sm.p_x + added
-    r_fin = _radar_model(flight, st.x, st.b, fit.ng, fit.sig, fit.trk_index, fit.obs_epoch, flight.frame,
+    r_fin = radar_model(flight, st.x, st.b, fit.ng, fit.sig, fit.trk_index, fit.obs_epoch, flight.frame,
                          jacobians=False, groups=fit.groups)
     norm = r_fin / flight.radar_sigma
     res = {"t_s": flight.radar_t_s, "station": flight.radar_station, "kind": flight.radar_kind,
@@ -559,65 +552,6 @@ def quantisation_covariance(t_s, h_s: float, quantum_m_s: float) -> np.ndarray:
     out[:, 3:, 3:] = v * i3
     out[0] = 0.0   # the state at liftoff is known
     return out
-
-
-class _RadarGroups:
-    """What the radar model needs that does not change between iterations:
-    the measurements of each (station, observable) and the rotation li ->
-    ECEF at every radar time (computed once per reconstruction)."""
-
-    def __init__(self, flight, frame):
-        self.rot = np.swapaxes(frame.li_R_ecef(flight.radar_t_s), -1, -2)
-        self.w = flight.radar_w           # whitening rows of GNSS fix rows (None: no fix)
-        self.groups = []
-        for num in np.unique(flight.radar_station):
-            at = flight.radar_station == num
-            for kind in np.unique(flight.radar_kind[at]):
-                self.groups.append((int(num), str(kind), np.nonzero(at & (flight.radar_kind == kind))[0]))
-
-
-def _radar_model(flight, x, b, ng, sig, trk_index, obs_epoch, frame, jacobians: bool,
-                 groups: _RadarGroups | None = None):
-    """Model minus measured for every radar measurement at (x, b) (angles
-    wrapped to (-pi, pi]) and, with ``jacobians``, the rows of the linear
-    system: state partials ``h`` (m, 6) and the bias columns ``g_idx`` /
-    ``g_val`` (m, MAX_G) in the tracking-parameter order of ``trk_index``,
-    filled as :func:`.linear_system.fill_bias_columns` fills them for the
-    covariance analysis (measurement bias, location errors, clock)."""
-    groups = groups or _RadarGroups(flight, frame)
-    m = flight.n_obs
-    resid = np.zeros(m)
-    if jacobians:
-        h_rows = np.zeros((m, 6))
-        g_idx = -np.ones((m, MAX_G), dtype=int)
-        g_val = np.zeros((m, MAX_G))
-
-    def value(code):          # a tracking parameter's current value (SI), 0 if not in the case
-        return b[ng + trk_index[code]] * sig[ng + trk_index[code]] if code in trk_index else 0.0
-
-    for st, kind, sel in groups.groups:
-        if kind in FIX_KINDS:
-            fix_model(flight, x, value, kind, st, sel, obs_epoch, frame, groups, trk_index, resid,
-                       (h_rows, g_idx, g_val) if jacobians else None)
-            continue
-        site = Site(*flight.stations[st])
-        loc = np.array([value(100 * st + lt) for lt in (7, 8, 9)])
-        clock = value(100 * st + 10) if 100 * st + 10 in trk_index else None
-        rate = KINDS[kind][2] and clock is not None     # a rate's clock term needs the acceleration
-        ob = observe(kind, flight.radar_t_s[sel], x[obs_epoch[sel]], site, frame, loc_err_m=loc,
-                     bias=value(100 * st + KINDS[kind][0]), clock_s=None if rate else clock,
-                     jacobians=jacobians, ecef_R_li=groups.rot[sel],
-                     accel_li_m_s2=accel_li(flight, x[obs_epoch[sel]], sel) if rate else None)
-        if rate:          # y + y_dot dt; partials at dt = 0 (dt's own terms are second order)
-            ob.y = ob.y + ob.g_clock * clock
-        r = ob.y - flight.radar_value[sel]
-        resid[sel] = wrap_angle(r) if kind in ANGLE_KINDS else r
-        if jacobians:
-            h_rows[sel] = ob.h
-            fill_bias_columns(g_idx, g_val, sel, st, kind, ob, trk_index)
-    if jacobians:
-        return resid, h_rows, g_idx, g_val
-    return resid
 
 
 def residual_statistics(rec: Reconstruction) -> list:
