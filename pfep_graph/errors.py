@@ -22,6 +22,10 @@ class CaseError(InputError):
     """A named case or a case file is invalid."""
 
 
+class MissionError(InputError):
+    """A mission file (or a bundled mission's name) is invalid."""
+
+
 class EstimationError(PfepError):
     """An estimation could not be carried out. Exit code 1."""
 

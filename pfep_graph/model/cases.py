@@ -29,11 +29,22 @@ define more in a TOML file (schema below; unknown keys are errors)::
     thrust_psd_m2_s3 = 1.0           # unknown-thrust process noise when telemetry = false
     initial_position_sigma_m = 0.0   # with the velocity sigma: both 0 (known) or both > 0
     initial_velocity_sigma_m_s = 0.0
+    guidance_sigma = { acc_bias_x = 1e-4 }   # per-source prior sigma (SI, the tabulated value
+                                     # before the sigma convention and factors), by program
+                                     # number or name; replaces the Section 3 value
+    tracking_sigma = { "308" = 5.0 } # per-bias prior sigma (SI) by tracking code
     sigma_convention = "report"      # "report": tabulated 3-sigma used as sigma; "physical": /3
     g_sensitive_scale = "inferred"   # or a number; scales the coefficients of sources 22-30
     output_times_s = [420.0]         # extra times for tables, epochs of the case (multiples of
                                      # 1 / rate_hz within the flight); the end is always included
     perfect_endpoint = false         # six perfect observations of the final state (Section 6.4)
+
+A case belongs to a mission (docs/schemas.md, "Mission file"; default ``tr-da1569``,
+the report's). The report's named cases are those of ``tr-da1569``; any other mission has one
+named case, its own (named after the mission, or its ``[mission] case``): its platform
+sources and every bias of every station with a nonzero prior sigma. ``stations`` are the
+mission's station numbers (a case file may also give station ids), tracking codes are
+``100 * station number + error type`` (the Appendix A codes for ``tr-da1569``).
 
 Case names (the NAME of ``[case.NAME]``) are letters, digits, ``_`` and ``-``:
 they become part of output file names. A file cannot redefine a built-in case;
@@ -42,7 +53,6 @@ it). Every list names each entry once.
 """
 from __future__ import annotations
 
-import math
 import re
 import tomllib
 from dataclasses import dataclass, field, fields, replace
@@ -51,7 +61,6 @@ from pathlib import Path
 import numpy as np
 
 from ..data.report_tables import (
-    ERROR_TYPES,
     LOCATION_TYPES,
     MEASUREMENT_BIAS_TYPES,
     all_tracking_codes,
@@ -61,6 +70,8 @@ from ..data.report_tables import (
 )
 from ..errors import CaseError
 from ..physics.observables import KINDS
+from .case_checks import TRACKING_MODELS, _is_int, _is_real, validate  # noqa: F401
+from .mission import DEFAULT_MISSION, get_mission
 from .tracking_schedule import DEFAULT_KINDS, ELEVATION_MASK_DEG
 
 ALL_STATIONS = (1, 2, 3, 4, 5, 6, 7, 8, 9)
@@ -72,7 +83,6 @@ CALIBRATED_MISALIGNMENTS = (2, 3, 6)
 # 10 m/s initial uncertainty ("a large initial uncertainty", Section 6.1).
 TRACKING_ONLY_PSD_M2_S3 = 1.0
 TRACKING_ONLY_P0 = (1000.0, 10.0)
-TRACKING_MODELS = ("case", "data")
 
 
 @dataclass(frozen=True)
@@ -102,113 +112,13 @@ class Case:
     g_sensitive_scale: object = "inferred"
     output_times_s: tuple = ()
     perfect_endpoint: bool = False
+    mission: str = DEFAULT_MISSION
+    guidance_sigma: tuple = ()       # ((program, sigma SI), ...) replacing the Section 3 value
+    tracking_sigma: tuple = ()       # ((code, sigma SI), ...) replacing the station's value
     report_refs: tuple = field(default=(), compare=False)
 
     def __post_init__(self):
         validate(self)
-
-
-def _is_int(x) -> bool:
-    """An integer that is not a bool (TOML ``true`` must not pass for 1)."""
-    return isinstance(x, int) and not isinstance(x, bool)
-
-
-def _is_real(x) -> bool:
-    """A finite int or float that is not a bool."""
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
-
-
-def validate(c: Case) -> None:
-    """Check a case; raise CaseError naming the case, field and fix."""
-    where = f"case {c.name!r}"
-    for p in c.guidance:
-        if not _is_int(p) or not 1 <= p <= 30:
-            raise CaseError(f"{where}: guidance source {p!r} is not a program number 1-30")
-    if len(set(c.guidance)) != len(c.guidance):
-        raise CaseError(f"{where}: guidance lists a source twice")
-    for p in c.guidance_neglected:
-        if p not in c.guidance:
-            raise CaseError(f"{where}: guidance_neglected {p} is not in guidance")
-    for code in c.tracking:
-        if not _is_int(code):
-            raise CaseError(f"{where}: tracking code {code!r} is not an integer; give Appendix A "
-                            "codes such as 101 or 308")
-        try:
-            st, et = split_code(code)
-        except (ValueError, TypeError) as exc:
-            raise CaseError(f"{where}: tracking: {exc}") from None
-        if st not in ALL_STATIONS:
-            raise CaseError(f"{where}: tracking code {code}: unknown station {st}; stations are 1-9")
-        if et not in (1, 3, 4, 7, 8, 9, 10):
-            raise CaseError(f"{where}: tracking code {code}: error type {et:02d} "
-                            f"({ERROR_TYPES[et]}) has no bias sigma in Table 5-2")
-    if len(set(c.tracking)) != len(c.tracking):
-        raise CaseError(f"{where}: tracking lists a code twice")
-    for code in c.tracking_neglected:
-        if code not in c.tracking:
-            raise CaseError(f"{where}: tracking_neglected {code} is not in tracking")
-    _validate_tracking_model(where, c)
-    for name in ("guidance_sigma_factor", "tracking_sigma_factor", "random_sigma_factor", "rate_hz"):
-        v = getattr(c, name)
-        if not _is_real(v) or not v > 0:
-            raise CaseError(f"{where}: {name} = {v!r} must be a positive finite number")
-    for name in ("telemetry_psd_m2_s3", "thrust_psd_m2_s3", "initial_position_sigma_m",
-                 "initial_velocity_sigma_m_s"):
-        v = getattr(c, name)
-        if not _is_real(v) or v < 0:
-            raise CaseError(f"{where}: {name} = {v!r} must be a finite number >= 0")
-    if (c.initial_position_sigma_m > 0) != (c.initial_velocity_sigma_m_s > 0):
-        raise CaseError(f"{where}: initial_position_sigma_m = {c.initial_position_sigma_m} and "
-                        f"initial_velocity_sigma_m_s = {c.initial_velocity_sigma_m_s}: give both > 0 "
-                        "(an uncertain state at liftoff) or both 0 (the report's known state); a state "
-                        "known exactly in one half only is not supported by the factor graph's "
-                        "exact elimination")
-    if not _is_real(c.elevation_mask_deg) or not 0.0 <= c.elevation_mask_deg < 90.0:
-        raise CaseError(f"{where}: elevation_mask_deg = {c.elevation_mask_deg} outside [0, 90)")
-    for s in c.stations:
-        if not _is_int(s) or s not in ALL_STATIONS:
-            raise CaseError(f"{where}: station {s!r} unknown; stations are 1-9")
-    # every list names each item once: that also bounds its length (30 sources, 63 codes,
-    # 9 stations, 3 observables; output times: the case's epochs, checked with the grid)
-    for name in ("guidance_neglected", "tracking_neglected", "stations", "observables"):
-        v = getattr(c, name)
-        if len(set(v)) != len(v):
-            raise CaseError(f"{where}: {name} lists an entry twice; name each once")
-    for k in c.observables:
-        if k not in KINDS:
-            raise CaseError(f"{where}: observable {k!r} unknown; choose from {', '.join(KINDS)}")
-        if k not in DEFAULT_KINDS:
-            raise CaseError(f"{where}: observable {k!r}: Table 5-2 gives random errors only for "
-                            "range, azimuth and elevation")
-    if not c.observables:
-        raise CaseError(f"{where}: observables is empty")
-    if c.sigma_convention not in ("report", "physical"):
-        raise CaseError(f"{where}: sigma_convention = {c.sigma_convention!r}; use 'report' "
-                        "(tabulated 3-sigma values used as sigma, as the 1967 program did) or "
-                        "'physical' (tabulated / 3)")
-    g = c.g_sensitive_scale
-    if not (g == "inferred" or (_is_real(g) and g > 0)):
-        raise CaseError(f"{where}: g_sensitive_scale = {g!r}; use 'inferred' or a positive number")
-    for t in c.output_times_s:
-        if not _is_real(t) or t < 0:
-            raise CaseError(f"{where}: output_times_s has {t!r}; give finite times >= 0 in s from "
-                            "liftoff")
-    if len(set(c.output_times_s)) != len(c.output_times_s):
-        raise CaseError(f"{where}: output_times_s lists a time twice; name each time once")
-    if not c.telemetry and c.guidance:
-        raise CaseError(f"{where}: a tracking-only case (telemetry = false) has no platform "
-                        "error sources; set guidance = []")
-
-
-def _validate_tracking_model(where: str, c: Case) -> None:
-    if c.tracking_model not in TRACKING_MODELS:
-        raise CaseError(f"{where}: tracking_model = {c.tracking_model!r}; use 'case' (the tracking "
-                        "list) or 'data' (every bias, location and clock of every station in the "
-                        "flight's data)")
-    if c.tracking_model == "data" and c.tracking_neglected:
-        raise CaseError(f"{where}: tracking_model = 'data' estimates every tracking parameter the "
-                        "data hold; tracking_neglected must be empty (use tracking_model = 'case' "
-                        "to neglect some)")
 
 
 def _nominal_lists():
@@ -365,18 +275,48 @@ def named_cases() -> dict:
     return dict(_CACHE)
 
 
-def get_case(name: str, case_file=None) -> Case:
-    """A named case, or one defined in a TOML case file."""
-    cases = named_cases()
+def mission_case(mission) -> Case:
+    """The default case of a mission other than the report's: its platform sources (with
+    their per-source sigmas) and every bias of every station with a nonzero prior sigma."""
+    codes = tuple(100 * st.number + et for st in mission.stations for et in st.error_types())
+    return Case(mission.case, mission.description or f"mission {mission.name}",
+                guidance=mission.sources, guidance_neglected=mission.neglected,
+                tracking=codes, stations=mission.station_numbers,
+                observables=tuple(k for k in mission.observables if k in KINDS),
+                sigma_convention=mission.sigma_convention,
+                g_sensitive_scale=mission.g_sensitive_scale, mission=mission.name,
+                guidance_sigma=mission.source_sigma)
+
+
+def cases_of(mission=None) -> dict:
+    """The named cases of a mission, by name (the report's for ``tr-da1569``)."""
+    m = get_mission(mission)
+    if m.name == DEFAULT_MISSION:
+        return named_cases()
+    return {m.case: mission_case(m)}
+
+
+def default_case_name(mission=None) -> str:
+    """The case a command runs when none is named: the mission's own."""
+    return get_mission(mission).case
+
+
+def get_case(name: str | None, case_file=None, mission=None) -> Case:
+    """A named case of the mission (default ``tr-da1569``), or one defined in a TOML case file."""
+    m = get_mission(mission)
+    name = m.case if name is None else name
+    cases = cases_of(m)
     if case_file is not None:
-        cases.update(load_case_file(case_file))
+        cases.update(load_case_file(case_file, m))
     if name not in cases:
-        raise CaseError(f"unknown case {name!r}; known cases: {', '.join(sorted(cases))} "
-                        "(list them with 'pfep-graph cases')")
+        other = "" if m.name == DEFAULT_MISSION or name not in named_cases() else (
+            f"; {name!r} is a case of mission {DEFAULT_MISSION!r}, not of {m.name!r}")
+        raise CaseError(f"unknown case {name!r} of mission {m.name!r}{other}; known cases: "
+                        f"{', '.join(sorted(cases))} (list them with 'pfep-graph cases')")
     return cases[name]
 
 
-_FIELD_NAMES = {f.name for f in fields(Case)} - {"name", "report_refs"}
+_FIELD_NAMES = {f.name for f in fields(Case)} - {"name", "report_refs", "mission"}
 _TOML_ONLY = {"base", "drop_guidance"}
 _CASE_NAME = re.compile(r"[A-Za-z0-9_-]+")      # TOML bare keys; safe in file names
 
@@ -384,10 +324,9 @@ _CASE_NAME = re.compile(r"[A-Za-z0-9_-]+")      # TOML bare keys; safe in file n
 def _check_grid(where: str, c: Case) -> None:
     """rate_hz and output_times_s against the nominal's telemetry grid (what
     linearize.build and the printout need), as CaseError naming the field."""
-    from ..data import nominal
     from .tracking_schedule import epoch_grid
 
-    nom = nominal.load()
+    nom = get_mission(c.mission).nominal()
     try:
         ep = epoch_grid(nom, c.rate_hz)
     except ValueError as exc:
@@ -450,7 +389,7 @@ def _check_table(path: Path, name: str, tab, built_in: dict) -> None:
         raise CaseError(f"{where}: base = {base_name!r} must be the name of a case (a string)")
 
 
-def load_case_file(path) -> dict:
+def load_case_file(path, mission=None) -> dict:
     """Cases defined in a TOML file (see the module docstring for the schema).
 
     A ``base`` may name a built-in case or any case of the same file, defined
@@ -459,7 +398,8 @@ def load_case_file(path) -> dict:
     """
     path = Path(path)
     tables = _read_case_toml(path)
-    built_in = named_cases()
+    m = get_mission(mission)
+    built_in = cases_of(m)
     for name, tab in tables.items():
         _check_table(path, name, tab, built_in)
     out = {}
@@ -478,15 +418,67 @@ def load_case_file(path) -> dict:
         for name in ready:
             tab = tables[name]
             base_name = tab.get("base")
-            base = Case(name) if base_name is None else {**built_in, **out}[base_name]
-            out[name] = _case_from_table(path, name, tab, base)
+            base = _blank_case(name, m) if base_name is None else {**built_in, **out}[base_name]
+            out[name] = _case_from_table(path, name, tab, base, m)
             pending.remove(name)
     return {name: out[name] for name in tables}
 
 
-def _case_from_table(path: Path, name: str, tab: dict, base: Case) -> Case:
+def _blank_case(name: str, mission) -> Case:
+    """A case file's case without a base: nothing estimated, the mission's network."""
+    if mission.name == DEFAULT_MISSION:
+        return Case(name)
+    return Case(name, stations=mission.station_numbers,
+                observables=tuple(k for k in mission.observables if k in KINDS),
+                mission=mission.name)
+
+
+def _sigma_table(where: str, key: str, v, keyer) -> tuple:
+    """``guidance_sigma`` / ``tracking_sigma`` of a case file: {id = sigma} as pairs."""
+    if not isinstance(v, dict):
+        raise CaseError(f"{where}: {key} = {v!r} must be a table of id = prior sigma (SI), e.g. "
+                        f"{key} = {{ 1 = 1e-4 }}")
+    out = []
+    for k, sig in v.items():
+        ident = keyer(k)
+        if ident is None:
+            raise CaseError(f"{where}: {key}.{k}: unknown id; give a program number or source "
+                            "name (guidance_sigma) or a tracking code (tracking_sigma)")
+        if not _is_real(sig) or sig <= 0:
+            raise CaseError(f"{where}: {key}.{k} = {sig!r} must be a positive finite sigma (SI)")
+        out.append((ident, float(sig)))
+    return tuple(sorted(out))
+
+
+def _program_of(k):
+    from ..data.report_tables import load_error_sources
+    for s in load_error_sources():
+        if str(s.program) == str(k) or s.name == k:
+            return s.program
+    return None
+
+
+def _code_of(k):
+    return int(k) if str(k).isdigit() else None
+
+
+def _station_numbers(where: str, v, mission) -> tuple:
+    """``stations`` of a case file: numbers or station ids of the mission."""
+    out = []
+    for s in v:
+        if isinstance(s, str):
+            try:
+                s = mission.station(s).number
+            except KeyError as exc:
+                raise CaseError(f"{where}: stations: {str(exc).strip(chr(34))}") from None
+        out.append(s)
+    return tuple(out)
+
+
+def _case_from_table(path: Path, name: str, tab: dict, base: Case, mission=None) -> Case:
     """One case of a case file: the base case with the table's keys applied."""
     where = f"{path}: [case.{name}]"
+    mission = get_mission(mission)
     drop = tab.get("drop_guidance", [])
     if not isinstance(drop, list) or not all(_is_int(p) and 1 <= p <= 30 for p in drop):
         raise CaseError(f"{where}: drop_guidance = {drop!r} must be a list of program numbers 1-30")
@@ -503,6 +495,10 @@ def _case_from_table(path: Path, name: str, tab: dict, base: Case) -> Case:
             trk = kw.get("tracking", base.tracking)
             v = _codes_of_types(tuple(trk), MEASUREMENT_BIAS_TYPES if v == "measurement"
                                 else LOCATION_TYPES)
+        if k in ("guidance_sigma", "tracking_sigma"):
+            v = _sigma_table(where, k, v, _program_of if k == "guidance_sigma" else _code_of)
+        if k == "stations" and isinstance(v, list):
+            v = _station_numbers(where, v, mission)
         if isinstance(v, list):
             v = tuple(v)
         expected = type(getattr(base, k))
@@ -535,5 +531,5 @@ def _case_from_table(path: Path, name: str, tab: dict, base: Case) -> Case:
 
 
 def stations_for(case: Case):
-    """Station objects of a case (in station order)."""
-    return tuple(s for s in load_stations() if s.number in case.stations)
+    """Station objects of a case (in station order), from the case's mission."""
+    return tuple(s for s in get_mission(case.mission).stations if s.number in case.stations)

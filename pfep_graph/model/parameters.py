@@ -17,9 +17,9 @@ from ..data.report_tables import (
     ERROR_TYPES,
     load_error_sources,
     split_code,
-    station_by_number,
 )
 from .cases import Case
+from .mission import get_mission
 
 SIGMA_CONVENTION_FACTOR = {"report": 1.0, "physical": 1.0 / 3.0}
 
@@ -36,6 +36,15 @@ class Param:
     neglected: bool
     station: int | None = None
     error_type: int | None = None
+    station_id: str | None = None
+
+    @property
+    def key(self):
+        """(station id, kind) of a tracking bias (the Appendix A code is its alias for the
+        report's mission); the program number of a guidance source."""
+        if self.kind == "tracking" and self.station_id is not None:
+            return (self.station_id, ERROR_TYPES[self.error_type])
+        return self.id
 
     @property
     def label(self) -> str:
@@ -46,9 +55,10 @@ def guidance_prior_sigmas(case: Case):
     srcs = {s.program: s for s in load_error_sources()}
     conv = SIGMA_CONVENTION_FACTOR[case.sigma_convention]
     out = []
+    own = dict(case.guidance_sigma)
     for p in case.guidance:
         s = srcs[p]
-        sig = s.sigma * conv * case.guidance_sigma_factor
+        sig = own.get(p, s.sigma) * conv * case.guidance_sigma_factor
         out.append(Param(p, "guidance", s.name, sig, s.unit_si, p in case.guidance_neglected))
     return out
 
@@ -67,14 +77,17 @@ def coefficient_scale(case: Case, g_scale: float) -> np.ndarray:
 def tracking_params(case: Case):
     conv = SIGMA_CONVENTION_FACTOR[case.sigma_convention]
     out = []
+    mission = get_mission(case.mission)
+    own = dict(case.tracking_sigma)
     for code in case.tracking:
         st, et = split_code(code)
-        s = station_by_number(st)
-        sig = s.bias_sigma(et) * conv * case.tracking_sigma_factor
+        s = mission.station(st)
+        sig = own.get(code, s.bias_sigma(et)) * conv * case.tracking_sigma_factor
         if sig <= 0.0:
             raise ValueError(f"tracking code {code}: Table 5-2 sigma is zero; leave it out of the case")
         out.append(Param(code, "tracking", f"{s.label} {ERROR_TYPES[et]}", sig,
-                         ERROR_TYPE_UNITS_SI[et], code in case.tracking_neglected, st, et))
+                         ERROR_TYPE_UNITS_SI[et], code in case.tracking_neglected, st, et,
+                         getattr(s, "id", None)))
     return out
 
 

@@ -28,8 +28,23 @@ def station_site(st) -> Site:
     return Site(st.lat_rad, st.lon_rad, st.h_m)
 
 
+def station_kinds(st) -> tuple:
+    """The observables a station measures: a mission station's own, a Table 5-2 radar's
+    range, azimuth and elevation."""
+    return st.kinds if hasattr(st, "kinds") else DEFAULT_KINDS
+
+
+def station_mask_deg(st, mask_deg: float) -> float:
+    """A station's elevation mask: its own where the mission gives one, else ``mask_deg``."""
+    own = getattr(st, "elevation_mask_deg", None)
+    return mask_deg if own is None else own
+
+
 def random_sigma(st, kind: str) -> float:
-    """White-noise sigma (SI) of a radar's observable (Table 5-2)."""
+    """White-noise sigma (SI) of a station's observable (a mission station's own, Table 5-2
+    for the report's radars)."""
+    if hasattr(st, "random_sigma_of"):
+        return st.random_sigma_of(kind)
     if kind == "range":
         return st.random_range_m
     if kind == "azimuth":
@@ -51,7 +66,7 @@ def visibility_mask(nom, stations, mask_deg: float = ELEVATION_MASK_DEG, samples
     for i, st in enumerate(stations):
         p = (r - geodetic_to_ecef(st.lat_rad, st.lon_rad, st.h_m)) @ enu_R_ecef(st.lat_rad, st.lon_rad).T
         rng, _, el = enu_to_razel(p)
-        out[i] = (el > mask_deg * DEG_RAD) & (rng < st.max_range_m)
+        out[i] = (el > station_mask_deg(st, mask_deg) * DEG_RAD) & (rng < st.max_range_m)
     return out
 
 
@@ -122,6 +137,8 @@ def schedule(nom, stations, rate_hz: float = 1.0, kinds=DEFAULT_KINDS,
         for i, st in enumerate(stations):
             if vis[i, j]:
                 for kind in kinds:
+                    if kind not in station_kinds(st):
+                        continue
                     rows.append((t, j, k, st.number, kind, random_sigma(st, kind)))
     if not rows:
         return Schedule(np.zeros(0), np.zeros(0, int), np.zeros(0, int), np.zeros(0, int), (), np.zeros(0))
