@@ -39,8 +39,17 @@ def add_dashboard(p):
                         "port, printed (default: no dashboard; nothing listens beyond 127.0.0.1)")
 
 
-def add_case_options(p, case_help="named case (see 'pfep-graph cases')", default="nominal"):
-    """``--case`` and ``--case-file`` (the case of a covariance command)."""
+def add_mission(p):
+    """``--mission NAME|FILE`` (docs/schemas.md, "Mission file")."""
+    p.add_argument("--mission", default=None, metavar="NAME|FILE",
+                   help="bundled mission (see 'pfep-graph missions') or a TOML mission file "
+                        "(default: tr-da1569, the report's)")
+
+
+def add_case_options(p, case_help="named case (see 'pfep-graph cases'; default: the mission's "
+                     "own, 'nominal' for tr-da1569)", default=None):
+    """``--mission``, ``--case`` and ``--case-file`` (the case of a covariance command)."""
+    add_mission(p)
     p.add_argument("--case", default=default, help=case_help)
     p.add_argument("--case-file", type=Path, default=None, help="TOML file defining more cases")
 
@@ -149,10 +158,11 @@ def check_malfunction_source(text, mal, truth_case: str) -> None:
 
 def case_system(args, progress):
     """The --case (and --case-file) of a command, linearised about the nominal."""
-    from ..data import nominal
     from ..estimation import linearize
     from ..model.cases import get_case
+    from ..model.mission import get_mission
 
-    case = get_case(args.case, args.case_file)
-    progress.info(f"linearising case {case.name!r}")
-    return case, linearize.build(case, nominal.load())
+    mission = get_mission(getattr(args, "mission", None))
+    case = get_case(args.case, args.case_file, mission)
+    progress.info(f"linearising case {case.name!r} of mission {mission.name!r}")
+    return case, linearize.build(case, mission.nominal())

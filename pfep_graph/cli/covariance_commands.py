@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from .common import EXIT_OK, add_case_options, case_system, out_file, out_folder, sub
+from .common import EXIT_OK, add_case_options, add_mission, case_system, out_file, out_folder, sub
 
 
 # --- budget ------------------------------------------------------------------------------
@@ -85,16 +85,19 @@ def cmd_filter(args, progress):
 
 # --- cases -------------------------------------------------------------------------------
 def add_cases(subs):
-    cs = sub(subs, "cases", "list the named cases (and those of a TOML case file)",
+    cs = sub(subs, "cases", "list the named cases of a mission (and those of a TOML case file)",
              "pfep-graph cases --case-file my_cases.toml")
+    add_mission(cs)
     cs.add_argument("--case-file", type=Path, default=None, help="TOML file defining more cases")
 
 
 def cmd_cases(args, progress):
-    from ..model.cases import load_case_file, named_cases
+    from ..model.cases import cases_of, load_case_file
+    from ..model.mission import get_mission
 
-    cases = named_cases()
-    extra = load_case_file(args.case_file) if args.case_file else {}
+    mission = get_mission(args.mission)
+    cases = cases_of(mission)
+    extra = load_case_file(args.case_file, mission) if args.case_file else {}
     cases.update(extra)
     w = max(len(n) for n in cases)
     for name, c in cases.items():
@@ -231,22 +234,24 @@ def cmd_marginals(args, progress):
 def add_compare(subs):
     cp = sub(subs, "compare", "both estimators side by side: agreement and time each took",
              "pfep-graph compare --case nominal  (or --case all)")
-    add_case_options(cp, case_help="named case, or 'all'")
+    add_case_options(cp, case_help="named case, or 'all' (default: the mission's own, 'nominal' for "
+                     "tr-da1569)")
 
 
 def cmd_compare(args, progress):
     from ..analysis.main_job import compare_estimators
-    from ..data import nominal
     from ..estimation import linearize
-    from ..model.cases import get_case, named_cases
+    from ..model.cases import cases_of, get_case
+    from ..model.mission import get_mission
 
-    nom = nominal.load()
-    names = sorted(named_cases()) if args.case == "all" else [args.case]
+    mission = get_mission(args.mission)
+    nom = mission.nominal()
+    names = sorted(cases_of(mission)) if args.case == "all" else [args.case or mission.case]
     print(f"{'case':30s} {'epochs':>6s} {'obs':>6s} {'filter s':>9s} {'graph s':>8s} "
           f"{'max rel sigma':>14s} {'(where)':>8s} {'max abs corr':>13s}")
     worst = 0.0
     for name in names:
-        ls = linearize.build(get_case(name, args.case_file), nom)
+        ls = linearize.build(get_case(name, args.case_file, mission), nom)
         r = compare_estimators(ls, progress)
         worst = max(worst, r["max_rel_sigma_diff"], r["max_abs_corr_diff"])
         print(f"{name:30s} {r['epochs']:6d} {r['observations']:6d} {r['filter_s']:9.3f} {r['graph_s']:8.3f} "
@@ -271,4 +276,26 @@ def cmd_linearize(args, progress):
     linearize.write(ls, args.out)
     print(f"wrote {args.out}: {ls.n_epochs} epochs, {ls.obs_t.size} observations, "
           f"state of {ls.n_state}")
+    return EXIT_OK
+
+
+# --- missions ----------------------------------------------------------------------------
+def add_missions(subs):
+    ms = sub(subs, "missions", "list the bundled missions (trajectory, platform, tracking network)",
+             "pfep-graph missions  (or: pfep-graph missions --mission my_mission.toml)")
+    add_mission(ms)
+
+
+def cmd_missions(args, progress):
+    from ..model.mission import BUNDLED, get_mission
+
+    names = [args.mission] if args.mission else list(BUNDLED)
+    for spec in names:
+        m = get_mission(spec)
+        trackers = [s.id for s in m.stations] + [g.id for g in m.gnss]
+        print(f"{m.name}: {m.description}")
+        print(f"  launch {m.launch_lat_deg:.4f} N {m.launch_lon_deg:.4f} E, azimuth "
+              f"{m.azimuth_deg:g} deg; reference {m.nominal_path.name}; case {m.case!r}; "
+              f"{len(m.sources)} platform sources ({m.sigma_convention} sigmas)")
+        print(f"  trackers {', '.join(trackers)}; observables {', '.join(m.observables)}")
     return EXIT_OK

@@ -22,6 +22,7 @@ COMMANDS = {
     "filter": (cov.add_filter, cov.cmd_filter),
     "study": (rep.add_study, rep.cmd_study),
     "cases": (cov.add_cases, cov.cmd_cases),
+    "missions": (cov.add_missions, cov.cmd_missions),
     "reproduce": (rep.add_reproduce, rep.cmd_reproduce),
     "marginals": (cov.add_marginals, cov.cmd_marginals),
     "compare": (cov.add_compare, cov.cmd_compare),

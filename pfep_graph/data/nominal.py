@@ -30,7 +30,7 @@ guidance constants) and provenance.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import MISSING, asdict, dataclass
 from functools import lru_cache
 from pathlib import Path
 
@@ -141,7 +141,10 @@ def config_from_attrs(attrs) -> AscentConfig:
     for k in fields:
         if k in ("phases", "drops"):
             continue
-        v = attrs[k]
+        if k not in attrs and fields[k].default is not MISSING:
+            v = fields[k].default        # a file written before the field existed
+        else:
+            v = attrs[k]
         kw[k] = float(v)
     phases = tuple(Phase(**p) for p in json.loads(attrs["phases_json"]))
     drops = tuple(tuple(d) for d in json.loads(attrs["drops_json"]))

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 import re
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..data.report_tables import (
@@ -45,6 +45,9 @@ _KEYS = {
              "position_bias_sigma_m", "velocity_bias_sigma_m_s"},
 }
 _FRAME_TOL_DEG = 1e-9
+# the stations of a mission other than the report's are numbered 10, 11, ... in file order
+# (the numbers flight files give stations beyond the report's nine); codes 100 x number + type
+FIRST_STATION_NUMBER = 10
 
 
 @dataclass(frozen=True)
@@ -60,7 +63,7 @@ class Mission:
 
     name: str
     description: str
-    path: Path | None
+    path: Path | None = field(compare=False)
     launch_lat_deg: float
     launch_lon_deg: float
     launch_h_m: float
@@ -117,14 +120,16 @@ def get_mission(spec=None) -> Mission:
     if key in _REGISTRY:
         return _REGISTRY[key]
     if key in BUNDLED:
-        m = load_mission_file(bundled_path(key), bundled=True)
+        m = load_mission_file(bundled_path(key))
         _REGISTRY[key] = m
         return m
     p = Path(key)
     if p.suffix == ".toml" or p.exists() or "/" in key:
         m = load_mission_file(p)
+        if m.name in BUNDLED and m.name not in _REGISTRY:
+            get_mission(m.name)
         old = _REGISTRY.get(m.name)
-        if m.name in BUNDLED or (old is not None and old != m):
+        if old is not None and old != m:
             raise MissionError(f"{p}: [mission] name = {m.name!r} is already the name of "
                                f"{'a bundled mission' if m.name in BUNDLED else 'another mission file'}; "
                                "choose another name")
@@ -167,7 +172,7 @@ class _Reader:
 
     def fail(self, key, msg):
         where = f"{self.path}: [{self.table}]" + (f" {key}" if key else "")
-        raise MissionError(f"{where}: {msg}")
+        raise MissionError(f"{where} {msg}" if msg.startswith("= ") else f"{where}: {msg}")
 
     def has(self, key) -> bool:
         return key in self.tab
@@ -208,17 +213,17 @@ def _launch(path, doc) -> dict:
             "azimuth_deg": r.real("azimuth_deg", lo=0.0, hi=360.0)}
 
 
-def _resolve(path: Path, name: str, bundled: bool) -> Path:
-    base = datasets_dir() if bundled else path.parent
-    return (base / name).resolve()
+def _resolve(path: Path, name: str) -> Path:
+    """A file named in a mission file: relative to the mission file's folder."""
+    return (path.parent / name).resolve()
 
 
-def _trajectory(path, doc, launch, bundled) -> Path:
+def _trajectory(path, doc, launch) -> Path:
     from ..data import nominal
     r = _Reader(path, "trajectory", doc.get("trajectory", {}), _KEYS["trajectory"])
     rel = r.text("nominal", what="the path of a nominal-schema HDF5 file (relative to the "
                  "mission file's folder)")
-    p = _resolve(path, rel, bundled)
+    p = _resolve(path, rel)
     if not p.is_file():
         r.fail("nominal", f"= {rel!r}: file {p} not found; give a file in the nominal schema "
                "(docs/schemas.md), e.g. made with scripts/generate_nominal.py")
@@ -339,13 +344,18 @@ def _station(path, i, tab) -> TrackingStation:
         r.fail("location_sigma_m", f"= {loc!r} must be [north, east, up] sigmas in m, each >= 0")
     rnd, bias = _observables(path, table, r, r.tab.get("observables"))
     mask = r.real("elevation_mask_deg", -1.0, lo=0.0, hi=89.999) if r.has("elevation_mask_deg") else None
+    clock = r.real("clock_sigma_s", 0.0, lo=0.0)
+    if clock > 0.0 and any(k == "range_rate" for k, _ in rnd):
+        r.fail("clock_sigma_s", f"= {clock!r}: a clock (time-tag) bias on a station that measures "
+               "range_rate is not supported (its partial needs the vehicle's acceleration); set "
+               "clock_sigma_s = 0 for this station")
     return TrackingStation(
-        number=i + 1, id=sid, name=r.text("name", sid), radar=r.text("name", sid),
+        number=FIRST_STATION_NUMBER + i, id=sid, name=r.text("name", sid), radar=r.text("name", sid),
         lat_rad=r.real("latitude_deg", lo=-90.0, hi=90.0) * DEG_RAD,
         lon_rad=r.real("longitude_deg", lo=-180.0, hi=360.0) * DEG_RAD,
-        h_m=r.real("height_m", 0.0, lo=-1e4, hi=1e4), random_sigma=rnd, bias_sigma_by_kind=bias,
+        h_m=r.real("height_m", 0.0, lo=-1e4, hi=1e4), random_sigmas=rnd, bias_sigma_by_kind=bias,
         loc_north_m=float(loc[0]), loc_east_m=float(loc[1]), loc_up_m=float(loc[2]),
-        clock_sigma_s=r.real("clock_sigma_s", 0.0, lo=0.0),
+        clock_sigma_s=clock,
         max_range_m=r.real("max_range_m", lo=0.0, lo_open=True), elevation_mask_deg=mask,
         label_text=sid)
 
@@ -400,7 +410,7 @@ def _network(path, doc) -> tuple:
     return stations, gnss
 
 
-def load_mission_file(path, bundled: bool = False) -> Mission:
+def load_mission_file(path) -> Mission:
     """Read and check a mission file (docs/schemas.md, "Mission file")."""
     from ..data.report_tables import load_nominal_model
     path = Path(path)
@@ -415,7 +425,7 @@ def load_mission_file(path, bundled: bool = False) -> Mission:
     m = _Reader(path, "mission", doc["mission"], _KEYS["mission"])
     name = m.text("name", pattern=_NAME, what="a name of letters, digits, '_' and '-'")
     launch = _launch(path, doc)
-    nom_path = _trajectory(path, doc, launch, bundled)
+    nom_path = _trajectory(path, doc, launch)
     plat = _platform(path, doc, load_nominal_model()[0])
     stations, gnss = _network(path, doc)
     case = m.text("case", name, pattern=_NAME, what="the name of the mission's default case")

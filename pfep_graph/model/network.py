@@ -5,8 +5,9 @@ file"): a short string identifier (``CNV-FPS16``), a name, its catalogue positio
 observable a random (white-noise) sigma and a bias sigma, its location sigmas (north, east,
 up), its clock (time-tag) sigma, its elevation mask and maximum range. Inside the estimators
 a station also has a ``number``: for the report's mission ``tr-da1569`` the Appendix A
-station digit, for any other mission its position in the mission file (1, 2, ...). The
-number only builds the internal tracking code ``100 * number + error type`` (the Appendix A
+station digit. The
+number (10, 11, ... in file order for any other mission, the numbering of flight files
+for stations beyond the report's nine) only builds the internal tracking code ``100 * number + error type`` (the Appendix A
 code for ``tr-da1569``, kept there as the alias of the station's parameter); a parameter is
 keyed ``(station id, kind)``.
 
@@ -33,7 +34,7 @@ TYPE_OF_NAME = {v: k for k, v in ERROR_TYPES.items()}
 class TrackingStation:
     """One ground tracker of a mission (SI inside; see the module docstring).
 
-    ``random_sigma`` and ``bias_sigma_by_kind`` are tuples of (kind, sigma) pairs in the
+    ``random_sigmas`` and ``bias_sigma_by_kind`` are tuples of (kind, sigma) pairs in the
     order of :data:`STATION_KINDS`; a kind the station does not measure is absent.
     ``elevation_mask_deg`` None means the case's mask applies.
     """
@@ -45,7 +46,7 @@ class TrackingStation:
     lat_rad: float
     lon_rad: float
     h_m: float
-    random_sigma: tuple
+    random_sigmas: tuple
     bias_sigma_by_kind: tuple
     loc_north_m: float
     loc_east_m: float
@@ -63,11 +64,11 @@ class TrackingStation:
     @property
     def kinds(self) -> tuple:
         """The observables this station measures, in :data:`STATION_KINDS` order."""
-        return tuple(k for k, _ in self.random_sigma)
+        return tuple(k for k, _ in self.random_sigmas)
 
-    def random_sigma_of(self, kind: str) -> float:
+    def random_sigma(self, kind: str) -> float:
         """White-noise sigma (SI) of an observable of this station."""
-        for k, s in self.random_sigma:
+        for k, s in self.random_sigmas:
             if k == kind:
                 return s
         raise ValueError(f"station {self.id} does not measure {kind!r}; it measures "
@@ -97,7 +98,7 @@ def from_table_5_2(st, station_id: str) -> TrackingStation:
     return TrackingStation(
         number=st.number, id=station_id, name=st.name, radar=st.radar, lat_rad=st.lat_rad,
         lon_rad=st.lon_rad, h_m=st.h_m,
-        random_sigma=(("range", st.random_range_m), ("azimuth", st.random_az_rad),
+        random_sigmas=(("range", st.random_range_m), ("azimuth", st.random_az_rad),
                       ("elevation", st.random_el_rad)),
         bias_sigma_by_kind=(("range", st.bias_range_m), ("azimuth", st.bias_az_rad),
                             ("elevation", st.bias_el_rad)),

@@ -43,8 +43,8 @@ def station_mask_deg(st, mask_deg: float) -> float:
 def random_sigma(st, kind: str) -> float:
     """White-noise sigma (SI) of a station's observable (a mission station's own, Table 5-2
     for the report's radars)."""
-    if hasattr(st, "random_sigma_of"):
-        return st.random_sigma_of(kind)
+    if callable(getattr(st, "random_sigma", None)):
+        return st.random_sigma(kind)
     if kind == "range":
         return st.random_range_m
     if kind == "azimuth":

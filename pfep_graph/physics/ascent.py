@@ -123,6 +123,7 @@ class AscentConfig:
     target_gamma_deg: float = 0.0
     phases: tuple = field(default_factory=default_phases)
     drops: tuple = DEFAULT_DROPS
+    drag_area_m2: float = DRAG_AREA_M2     # drag reference area (another vehicle: its own)
 
     @property
     def frame(self) -> LaunchFrame:
@@ -248,7 +249,7 @@ class _Model:
             uz = vz - (wx * ry - wy * rx)
             vrel = math.sqrt(ux * ux + uy * uy + uz * uz)
             if vrel > 0.0:
-                k = -0.5 * rho * vrel * _cd(vrel / a_snd) * DRAG_AREA_M2
+                k = -0.5 * rho * vrel * _cd(vrel / a_snd) * self.cfg.drag_area_m2
                 dx, dy, dz = k * ux, k * uy, k * uz
         thrust = 0.0
         mdot = 0.0
