@@ -299,3 +299,54 @@ def cmd_missions(args, progress):
               f"{len(m.sources)} platform sources ({m.sigma_convention} sigmas)")
         print(f"  trackers {', '.join(trackers)}; observables {', '.join(m.observables)}")
     return EXIT_OK
+
+
+# --- sweep -------------------------------------------------------------------------------
+def add_sweep(subs):
+    sw = sub(subs, "sweep", "final uncertainty against one source's prior sigma (equivalent "
+             "observations, both estimators)",
+             "pfep-graph sweep --source 17 --k 0.1,1,10 --out sweep/")
+    add_case_options(sw)
+    sw.add_argument("--source", required=True, metavar="ID",
+                    help="error source (program number or name) or tracking code (required)")
+    sw.add_argument("--k", default="0.01,0.1,1,10,100", metavar="K1,K2,...",
+                    help="factors on the prior variance (default 0.01,0.1,1,10,100)")
+    sw.add_argument("--out", type=Path, default=Path("pfep-graph-sweep"),
+                    help="folder for the CSV and the figure (default: ./pfep-graph-sweep)")
+
+
+def _ks(text: str) -> list:
+    try:
+        ks = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise InputError(f"--k {text!r}: give positive numbers separated by commas, e.g. "
+                         "0.1,1,10") from None
+    if not ks or not all(np.isfinite(k) and k > 0 for k in ks):
+        raise InputError(f"--k {text!r}: every factor must be a positive finite number, e.g. "
+                         "0.1,1,10")
+    if len(set(ks)) != len(ks):
+        raise InputError(f"--k {text!r}: a factor is given twice; give each once")
+    return ks
+
+
+def cmd_sweep(args, progress):
+    from ..analysis import sweep
+    from ..model.mission import get_mission
+
+    ks = _ks(args.k)
+    out_folder(args.out)
+    case, ls = case_system(args, progress)
+    key = int(args.source) if args.source.isdigit() else args.source
+    try:
+        ls.param_index(key)
+    except KeyError as exc:
+        raise InputError(f"--source {args.source}: " + str(exc).strip('"')) from None
+    rows = sweep.sweep(ls, key, ks, get_mission(args.mission).nominal(), progress)
+    files = sweep.write(rows, ls, args.out)
+    print(f"{'k':>8s} {'RMSP filter m':>14s} {'RMSP graph m':>13s} {'RMSP re-run m':>14s} "
+          f"{'max rel diff vs re-run':>23s}")
+    for r in rows:
+        print(f"{r['k']:8g} {r['rmsp_filter_m']:14.4f} {r['rmsp_graph_m']:13.4f} "
+              f"{r['rmsp_rerun_m']:14.4f} {r['max_rel_sigma_diff_vs_rerun']:23.2e}")
+    print(f"wrote {files[0]} and {files[1]}")
+    return EXIT_OK

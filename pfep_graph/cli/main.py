@@ -26,6 +26,7 @@ COMMANDS = {
     "reproduce": (rep.add_reproduce, rep.cmd_reproduce),
     "marginals": (cov.add_marginals, cov.cmd_marginals),
     "compare": (cov.add_compare, cov.cmd_compare),
+    "sweep": (cov.add_sweep, cov.cmd_sweep),
     "simulate": (flt.add_simulate, flt.cmd_simulate),
     "reconstruct": (flt.add_reconstruct, flt.cmd_reconstruct),
     "montecarlo": (flt.add_montecarlo, flt.cmd_montecarlo),

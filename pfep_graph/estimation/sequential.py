@@ -434,22 +434,61 @@ def equivalent_q(p0_ii: float, k: float) -> float:
     return p0_ii * k / (1.0 - k)
 
 
-def equivalent_observation(p, index: int, p0_ii: float, k: float) -> np.ndarray:
+def equivalent_observation(p, index: int, p0_ii: float, k: float, neglected=()) -> np.ndarray:
     """P after an equivalent observation of state element ``index`` (2-38).
 
     ``p`` is a full covariance (SI) at the end of a run whose element was
     estimated with initial variance ``p0_ii``; returns the covariance the run
     would have given with initial variance ``k p0_ii``. k > 1 gives q < 0
     (negative information), exact in this form.
+
+    ``neglected`` (full-state indices) are the case's neglected parameters: then ``p`` is
+    the total covariance P_T = P_e + C D^-1 C^T (2-32) and the rank-one update (2-38) on
+    P_T is not the re-run's (the filter's gain sees P_e, not P_T). Exact instead: the
+    update acts on the computed P_e, and the error's sensitivity to the neglected
+    parameters, C D^-1 = -P_e J_en, follows it through P_e' P_e^-1 (priors do not couple
+    estimated and neglected parameters, so J_en is unchanged):
+    C' = C - P_e[:, i] C[i, :] / (P_e,ii + q). A neglected ``index`` scales its own prior:
+    its column of C and its variance by k (docs/design.md, "Equivalent observations with
+    neglected parameters").
     """
     if k <= 0:
         raise ValueError(f"k = {k} must be positive")
     if k == 1.0:
         return p.copy()
-    q = equivalent_q(p0_ii, k)
-    ph = p[:, index]
-    s = ph[index] + q
-    return p - np.outer(ph, ph) / s
+    neg = np.asarray(sorted(neglected), dtype=int)
+    if neg.size == 0:
+        q = equivalent_q(p0_ii, k)
+        ph = p[:, index]
+        s = ph[index] + q
+        return p - np.outer(ph, ph) / s
+    est = np.setdiff1d(np.arange(p.shape[0]), neg)
+    c = p[np.ix_(est, neg)]
+    d_inv = np.linalg.inv(p[np.ix_(neg, neg)])
+    out = p.copy()
+    if index in neg:
+        j = int(np.nonzero(neg == index)[0][0])
+        cj = c[:, j]
+        out[np.ix_(est, est)] += (k - 1.0) * np.outer(cj, cj) / p[index, index]
+        out[est, index] *= k
+        out[index, est] *= k
+        out[index, index] *= k
+        return out
+    pe = p[np.ix_(est, est)] - c @ d_inv @ c.T
+    i = int(np.nonzero(est == index)[0][0])
+    s = pe[i, i] + equivalent_q(p0_ii, k)
+    g = pe[:, i] / s
+    pe2 = pe - np.outer(pe[:, i], g)
+    c2 = c - np.outer(g, c[i, :])
+    out[np.ix_(est, est)] = pe2 + c2 @ d_inv @ c2.T
+    out[np.ix_(est, neg)] = c2
+    out[np.ix_(neg, est)] = c2.T
+    return 0.5 * (out + out.T)
+
+
+def neglected_indices(ls) -> tuple:
+    """Full-state indices of a case's neglected parameters."""
+    return tuple(6 + i for i, p in enumerate(ls.params) if p.neglected)
 
 
 def perfect_observation(p, indices, rcond: float = 1e-10) -> np.ndarray:

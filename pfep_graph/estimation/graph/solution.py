@@ -7,7 +7,12 @@ import gtsam
 import numpy as np
 
 from ..linear_system import LinearSystem
-from ..sequential import FilterResult, equivalent_observation, perfect_observation
+from ..sequential import (
+    FilterResult,
+    equivalent_observation,
+    neglected_indices,
+    perfect_observation,
+)
 from ..threads import small_matrix_threads
 from . import filtered
 from .covariances import Smoothed, _recover_single, recover_covariances
@@ -105,12 +110,13 @@ class GraphSolution:
         """Final covariances for many (source, k) from this one solve:
         rank-one updates of the joint marginal (2-38), no rebuild."""
         p = self.full_covariance(epoch)
+        neg = neglected_indices(self.ls)
         out = {}
         for key in sources:
             i = 6 + self.ls.param_index(key)
             p0 = self.ls.params[i - 6].sigma ** 2
             for k in ks:
-                out[(key, float(k))] = equivalent_observation(p, i, p0, float(k))
+                out[(key, float(k))] = equivalent_observation(p, i, p0, float(k), neg)
         return out
 
     def perfect(self, keys, epoch: int = -1) -> np.ndarray:
