@@ -21,18 +21,31 @@ from ..physics.constants import G0_M_S2
 DEFAULT_OUT = Path("pfep-graph-output")
 
 
-def trajectory_section(nom, out_dir, progress: Progress = SILENT) -> dict:
-    """Section ``trajectory``: the nominal ascent and Figs 4-1 to 4-3."""
+def _stage_windows(nom, stations):
+    """Boolean masks of the first and second stage's burns: the report's S-IC and S-II for
+    the bundled Saturn V-class nominal, else the first two propulsion phases of the
+    reference trajectory's events."""
+    t = nom.t_s
+    if stations is None:
+        return t < 161.6, (t > 164.0) & (t < 548.2)
+    starts = sorted(tt for name, tt in nom.events if name.endswith(" start"))
+    b1 = starts[1] if len(starts) > 1 else t[-1]
+    b2 = starts[2] if len(starts) > 2 else t[-1] + 1.0
+    return t < b1, (t > b1) & (t < b2)
+
+
+def trajectory_section(nom, out_dir, progress: Progress = SILENT, stations=None) -> dict:
+    """Section ``trajectory``: the nominal ascent and Figs 4-1 to 4-3 (``stations``: a
+    mission's trackers; default the nine radars of Table 5-2)."""
     from ..output import figures
 
-    stations = load_stations()
-    progress.info("trajectory: visibility of the nine radars")
+    s_ic, s_ii = _stage_windows(nom, stations)
+    stations = load_stations() if stations is None else stations
+    progress.info(f"trajectory: visibility of the {len(stations)} stations")
     vis = visibility_seconds(nom, stations, ELEVATION_MASK_DEG)
     a = np.linalg.norm(nom.a_pi_m_s2, axis=1)
     ratio = np.abs(nom.a_pi_m_s2[:, 2]) / np.where(a > 0, a, 1.0)
     t = nom.t_s
-    s_ic = t < 161.6
-    s_ii = (t > 164.0) & (t < 548.2)
     progress.info("trajectory: figures 4-1, 4-2, 4-3")
     out = Path(out_dir)
     figs = [figures.fig_4_1_altitude(nom, out), figures.fig_4_2_ground_track(nom, stations, vis, out),
@@ -120,6 +133,8 @@ def _case_system(nom, case_name: str, ls=None):
     from ..estimation import linearize
     from ..model.cases import get_case
 
+    if ls is not None and ls.case.name == case_name:
+        return ls.case, ls
     case = get_case(case_name)
     return case, (ls if ls is not None and ls.case == case else linearize.build(case, nom))
 
@@ -138,7 +153,9 @@ def filter_section(nom, out_dir, progress: Progress = SILENT, case_name: str = "
     out = Path(out_dir)
     results.write(res, out / f"{case.name}_filter_results.h5")
     atomic_write_text(out / f"{case.name}_printout.txt", printout.render(res))
-    corr = {f"{a}/{b}": res.correlation(a, b) for a, b in ((2, 18), (4, 18), (3, 17), (6, 16))}
+    ids = {p.id for p in ls.guidance}
+    corr = {f"{a}/{b}": res.correlation(a, b) for a, b in ((2, 18), (4, 18), (3, 17), (6, 16))
+            if a in ids and b in ids}
     udc = res.sigma_udc()[-1]
     return {
         "case": case.name,
@@ -165,10 +182,41 @@ def reproduction_section(nom, out_dir, progress: Progress = SILENT) -> dict:
             "tables": summ}
 
 
-def run(out_dir=None, progress: Progress = SILENT, nominal_path=None) -> dict:
-    """The main job on the bundled defaults; returns the summary dict."""
-    from ..data import nominal as nominal_mod
+def run_mission(mission, out_dir=None, progress: Progress = SILENT) -> dict:
+    """The main job on a mission other than the report's: the sections of the default run
+    for that mission (trajectory, budget, filter, graph, reconstruction where the mission's
+    trackers can be simulated) and the section ``mission``; the report's reproduction
+    belongs to ``tr-da1569`` only. Returns the summary dict."""
+    from ..estimation import linearize
+    from ..model.cases import get_case
+    from . import mission_report
 
+    out = Path(out_dir) if out_dir is not None else DEFAULT_OUT
+    out.mkdir(parents=True, exist_ok=True)
+    progress.info(f"loading the reference trajectory of mission {mission.name}")
+    nom = mission.nominal()
+    case = get_case(None, mission=mission)
+    summary = {"pfep_graph_version": __version__}
+    summary["trajectory"] = trajectory_section(nom, out, progress, stations=mission.stations)
+    summary["budget"] = mission_report.budget_section(mission, case, nom, out, progress)
+    ls = linearize.build(case, nom)
+    summary["filter"] = filter_section(nom, out, progress, case_name=case.name, ls=ls)
+    summary["graph"] = graph_section(nom, out, progress, case_name=case.name, ls=ls)
+    summary["mission"] = mission_report.mission_section(mission, ls, out, progress)
+    write_json(out / "summary.json", summary)
+    from ..output.html_report import run_report
+    run_report(summary, out)
+    progress.info(f"wrote {out / 'summary.json'} and {out / 'report.html'}")
+    return summary
+
+
+def run(out_dir=None, progress: Progress = SILENT, nominal_path=None, mission=None) -> dict:
+    """The main job on the bundled defaults (or on ``mission``); returns the summary dict."""
+    from ..data import nominal as nominal_mod
+    from ..model.mission import DEFAULT_MISSION, get_mission
+
+    if mission is not None and get_mission(mission).name != DEFAULT_MISSION:
+        return run_mission(get_mission(mission), out_dir, progress)
     out = Path(out_dir) if out_dir is not None else DEFAULT_OUT
     out.mkdir(parents=True, exist_ok=True)
     progress.info("loading the nominal ascent")
@@ -183,6 +231,9 @@ def run(out_dir=None, progress: Progress = SILENT, nominal_path=None) -> dict:
     summary["graph"] = graph_section(nom, out, progress, ls=ls)
     summary["reconstruction"] = reconstruction_section(nom, out, progress)
     summary["reproduction"] = reproduction_section(nom, out, progress)
+    from . import mission_report
+    summary["mission"] = mission_report.mission_section(get_mission(DEFAULT_MISSION), ls, out,
+                                                        progress)
     write_json(out / "summary.json", summary)
     from ..output.html_report import run_report
     run_report(summary, out)

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .common import EXIT_OK, add_dask, check_workers, out_folder, sub
+from .common import EXIT_OK, add_dask, add_mission, check_workers, out_folder, sub
 
 
 # --- run ---------------------------------------------------------------------------------
@@ -14,6 +14,7 @@ def add_run(subs):
             "capability's section, written to OUT/summary.json with figures and tables.")
     r.add_argument("--out", type=Path, default=None,
                    help="output folder (default: ./pfep-graph-output)")
+    add_mission(r)
 
 
 def cmd_run(args, progress):
@@ -23,7 +24,9 @@ def cmd_run(args, progress):
     out_folder(out)
     if args.out is None:
         progress.info(f"no --out given: writing to {out.resolve()}")
-    run(out, progress)
+    from ..model.mission import get_mission
+    mission = get_mission(args.mission)
+    run(out, progress, mission=mission)
     print(f"pfep-graph run: results in {out.resolve()}")
     return EXIT_OK
 

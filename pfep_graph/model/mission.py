@@ -331,8 +331,7 @@ def _observables(path, table, st_reader, obs) -> tuple:
 
 
 def _station(path, i, tab) -> TrackingStation:
-    table = f"[network.station] #{i + 1}"
-    r = _Reader(path, table.strip("[]"), tab, _KEYS["station"])
+    r = _Reader(path, f"network.station #{i + 1}", tab, _KEYS["station"])
     sid = r.text("id", pattern=_STATION_ID, what="a short id: 1-32 letters, digits, '-', '_' or "
                  "'.', starting with a letter or digit (e.g. 'AND-CBAND')")
     table = f"network.station {sid}"

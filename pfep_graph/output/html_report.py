@@ -97,7 +97,10 @@ class Page:
 
 def run_report(summary: dict, out_dir) -> Path:
     """The main job's report: one page over every section of summary.json."""
-    pg = Page("pfep-graph: nominal Saturn V-class ascent, PFEP reproduction, factor graph, reconstruction")
+    name = summary.get("mission", {}).get("name", "tr-da1569")
+    pg = Page("pfep-graph: nominal Saturn V-class ascent, PFEP reproduction, factor graph, reconstruction"
+              if name == "tr-da1569" else f"pfep-graph: mission {name}, covariance analysis and "
+              "factor graph")
     pg.p("Post-flight reconstruction of a powered ascent from inertial-platform telemetry and radar "
          "tracking in one GTSAM factor graph, and the 1967 Powered Flight Error Propagation Program "
          "(TR-DA1569) reproduced. Units SI unless stated; figure numbers are the report's where they "
@@ -168,6 +171,16 @@ def run_report(summary: dict, out_dir) -> Path:
                  "within 25 %": v.get("within_25pct"), "within 2x": v.get("within_2x")}
                 for k, v in rep.get("tables", {}).items() if v.get("n_ratios")]
         pg.table(rows)
+    mis = summary.get("mission", {})
+    if mis:
+        pg.h2("7. The mission's tracking: information shares and leave-one-out", "mission")
+        pg.kv(mis, ["name", "stations", "observables", "case"])
+        pg.p("Which tracker and observable carries the information about each parameter, and the "
+             "final uncertainty with trackers or kinds of tracking removed, from the information "
+             "form (not re-runs): mission_information.md, information_shares.csv, "
+             "leave_one_out.csv.")
+        pg.table([{"scenario": r["scenario"], "RMSP end (m)": r["rmsp_end_m"],
+                   "RMSV end (m/s)": r["rmsv_end_m_s"]} for r in mis.get("leave_one_out", [])])
     return pg.write(Path(out_dir) / "report.html")
 
 
