@@ -22,7 +22,11 @@ KalmanFilter with one vector update per epoch on the exported system,
 from the data: every bias, location and clock of every station), with its
 model-adequacy tests; ``reconstruct_report_1hz`` / ``_10hz`` the same flight
 with the report's pruned 34-bias model (``reconstruction_report``), whose
-adequacy flags add the candidates' score test. Monte Carlo: ``pfep-graph montecarlo --runs 100``
+adequacy flags add the candidates' score test. ``mission_gnss``: ``mission_run`` the whole of
+``pfep-graph run --mission gnss-ascent`` in process (its figures, files and the
+information form included, into a temporary folder), ``mission_graph`` and
+``mission_filter`` the two estimators on that mission's case (as ``graph`` and
+``filter`` above). Monte Carlo: ``pfep-graph montecarlo --runs 100``
 with 2 workers, wall clock, idle only.
 
 Jobs are measured in groups, each group in a fresh worker
@@ -63,6 +67,7 @@ GROUPS = {
     "cov_10hz": ("linearize", "graph", "bare_qr", "graph_filtered", "graph_filtered_pass", "filter",
                  "filterpy_kf", "filterpy_kf_rts"),
     "reconstruct": ("reconstruct_1hz", "reconstruct_10hz", "reconstruct_report_1hz", "reconstruct_report_10hz"),
+    "mission_gnss": ("mission_run", "mission_graph", "mission_filter"),
 }
 RATIOS = {   # name: (numerator, denominator, acceptance bound or None)
     "graph / bare EliminateQR": ("graph", "bare_qr", 2.0),
@@ -70,6 +75,7 @@ RATIOS = {   # name: (numerator, denominator, acceptance bound or None)
     "filter / filterpy KF": ("filter", "filterpy_kf", 1.0),
     "filtered history (from ls) / smoothed solve": ("graph_filtered", "graph", 1.3),
     "filtered history (on the solution) / smoothed solve": ("graph_filtered_pass", "graph", 1.3),
+    "gnss-ascent graph / filter": ("mission_graph", "mission_filter", None),
 }
 
 
@@ -183,7 +189,41 @@ def make_jobs(group: str):
                 "flags_report_1hz": len(rep.adequacy["flags"]), "iterations_1hz": int(rec.iterations),
                 "measurements_1hz": int(flights[1.0].n_obs), "measurements_10hz": int(flights[10.0].n_obs)}
         return jobs, info
+    if group == "mission_gnss":
+        return _mission_jobs()
     raise SystemExit(f"unknown group {group!r}")
+
+
+def _mission_ls():
+    from pfep_graph.estimation import linearize
+    from pfep_graph.model.cases import get_case
+    from pfep_graph.model.mission import get_mission
+    m = get_mission("gnss-ascent")
+    return m, linearize.build(get_case(None, mission=m), m.nominal())
+
+
+def _mission_run():
+    import tempfile
+
+    from pfep_graph.analysis.main_job import run_mission
+    with tempfile.TemporaryDirectory() as d:
+        run_mission(_mission_ls()[0], d)
+
+
+def _mission_jobs():
+    """The gnss-ascent mission: the whole run, and the two estimators on its case."""
+    from pfep_graph.estimation import graph, sequential
+    _, ls = _mission_ls()
+
+    def graph_job():
+        sol = graph.solve_covariance(ls, keep_graph=False)
+        sol.history()
+        sol.joint_bias_covariance()
+
+    jobs = {"mission_run": _mission_run, "mission_graph": graph_job,
+            "mission_filter": lambda: sequential.run(ls)}
+    return jobs, {"epochs": int(ls.n_epochs), "observations": int(ls.obs_t.size),
+                  "state": int(ls.n_state)}
 
 
 def worker(group: str, repeats: int) -> dict:
@@ -205,10 +245,14 @@ def memory_worker(group: str, job: str) -> dict:
     input (the linear system): the job's own peak memory."""
     from pfep_graph.data import nominal
     from pfep_graph.estimation import graph, linearize, sequential
-    ls = linearize.build(_case(1.0 if group == "cov_1hz" else 10.0), nominal.load())
+    if group == "mission_gnss":
+        ls = _mission_ls()[1]
+    else:
+        ls = linearize.build(_case(1.0 if group == "cov_1hz" else 10.0), nominal.load())
     fn = {"graph": lambda: graph.solve_covariance(ls, keep_graph=False).history(),
           "filter": lambda: sequential.run(ls),
-          "graph_filtered": lambda: graph.filtered_covariance(ls)}[job]
+          "graph_filtered": lambda: graph.filtered_covariance(ls),
+          "run": _mission_run}[job]
     base = _rss_now_mb()
     peak0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     fn()
@@ -350,7 +394,8 @@ def main(argv=None):
     if args.memory:
         out["memory"] = {}
         for group, job in (("cov_10hz", "graph"), ("cov_10hz", "graph_filtered"), ("cov_10hz", "filter"),
-                           ("cov_1hz", "graph")):
+                           ("cov_1hz", "graph"), ("mission_gnss", "run"), ("mission_gnss", "graph"),
+                           ("mission_gnss", "filter")):
             m = _spawn(["--worker", group, "--memory-job", job])
             out["memory"][f"{group}/{job}"] = m
             print(f"peak memory {group}/{job}: process peak {m['peak_mb']:.0f} MB, "

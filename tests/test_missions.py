@@ -70,8 +70,10 @@ def test_appendix_a_codes_are_aliases_of_station_id_and_kind():
 
 
 # --- strict mission files -------------------------------------------------------------------
-def _user_mission(tmp_path, text_edit=None, name="my-range"):
-    """A copy of gnss-ascent under another name with its own stations' ids."""
+def _user_mission(tmp_path, text_edit=None, name=None):
+    """A copy of gnss-ascent under another name (one per test: a process remembers a mission
+    by its name) with its own stations' ids."""
+    name = name or f"t-{tmp_path.name}"
     src = bundled_path("gnss-ascent").read_text(encoding="utf-8")
     nom = (bundled_path("gnss-ascent").parent / "gnss_ascent_nominal.h5").resolve()
     text = (src.replace('name = "gnss-ascent"', f'name = "{name}"')
@@ -138,7 +140,7 @@ def test_user_stations_run_a_covariance_study(tmp_path, capsys):
     m = get_mission(str(p))
     assert [s.id for s in m.stations] == ["XYZ-RADAR1", "XYZ-OPT1"]
     cf = tmp_path / "cases.toml"
-    cf.write_text('[case.radar_only]\nbase = "my-range"\nstations = ["XYZ-RADAR1"]\n'
+    cf.write_text(f'[case.radar_only]\nbase = "{m.name}"\nstations = ["XYZ-RADAR1"]\n'
                   'tracking = [1001, 1002, 1003, 1004, 1007, 1008, 1009]\n'
                   'guidance_sigma = { acc_bias_x = 1e-2 }\n', encoding="utf-8")
     c = load_case_file(cf, m)["radar_only"]
@@ -151,7 +153,7 @@ def test_user_stations_run_a_covariance_study(tmp_path, capsys):
                      str(cf), "-q"]) == 0
     assert "case radar_only" in capsys.readouterr().out
     bad = tmp_path / "bad.toml"
-    bad.write_text('[case.x]\nbase = "my-range"\nstations = ["AND-CBAND"]\n', encoding="utf-8")
+    bad.write_text(f'[case.x]\nbase = "{m.name}"\nstations = ["AND-CBAND"]\n', encoding="utf-8")
     with pytest.raises(CaseError, match="no station 'AND-CBAND'"):
         load_case_file(bad, m)
 

@@ -27,7 +27,7 @@ GNSS_KINDS = ("gnss_position", "gnss_velocity")
 
 def tracker_class(mission, tracker: str) -> str:
     """'GNSS', 'radar' (measures range or range rate) or 'optical' (angles only)."""
-    if any(g.id == tracker for g in mission.gnss):
+    if any(g.ident == tracker for g in mission.gnss):
         return "GNSS"
     st = mission.station(tracker)
     return "radar" if any(k in RADAR_KINDS for k in st.kinds) else "optical"
@@ -35,7 +35,7 @@ def tracker_class(mission, tracker: str) -> str:
 
 def _tracker_id(mission):
     ids = {s.number: s.id for s in mission.stations}
-    ids.update({getattr(g, "number", -1): g.id for g in mission.gnss})
+    ids.update({g.number: g.ident for g in mission.gnss})
     return lambda num: ids.get(num, str(num))
 
 
@@ -91,8 +91,8 @@ def _markdown(mission, ls, share, groups, loo) -> str:
     labels = [f"{t} {k}" for t, k in groups]
     md = [f"# Mission {mission.name}: information shares and leave-one-out", "",
           "Information share of each tracker and observable in each parameter: "
-          "(P J_k P)_ii / sum_k (P J_k P)_ii from the information form (docs/design.md, "
-          "\"Information shares\"); rows sum to 1.", "",
+          "(P J_k P)_ii / sum_k (P J_k P)_ii from the information form "
+          "(docs/design.md, \"Information shares\"); rows sum to 1.", "",
           "| parameter | name | " + " | ".join(labels) + " |",
           "|---|---|" + "---:|" * len(labels)]
     n_x0 = share.shape[1] - len(ls.params)
@@ -122,7 +122,7 @@ def mission_section(mission, ls, out_dir, progress: Progress = SILENT) -> dict:
     atomic_write_text(out / "information_shares.csv", _csv(rows))
     atomic_write_text(out / "leave_one_out.csv", _csv(loo))
     atomic_write_text(out / "mission_information.md", _markdown(mission, ls, share, form.groups, loo))
-    trackers = [s.id for s in mission.stations] + [g.id for g in mission.gnss]
+    trackers = [s.id for s in mission.stations] + [g.ident for g in mission.gnss]
     n_x0 = form.n_x0
     return {
         "name": mission.name,

@@ -292,7 +292,7 @@ def cmd_missions(args, progress):
     names = [args.mission] if args.mission else list(BUNDLED)
     for spec in names:
         m = get_mission(spec)
-        trackers = [s.id for s in m.stations] + [g.id for g in m.gnss]
+        trackers = [s.id for s in m.stations] + [g.ident for g in m.gnss]
         print(f"{m.name}: {m.description}")
         print(f"  launch {m.launch_lat_deg:.4f} N {m.launch_lon_deg:.4f} E, azimuth "
               f"{m.azimuth_deg:g} deg; reference {m.nominal_path.name}; case {m.case!r}; "

@@ -87,7 +87,7 @@ def _check_observables(where: str, c, mission) -> None:
     measured = set()
     for st in mission.stations:
         if st.number in c.stations:
-            measured.update(station_kinds(st))
+            measured.update(station_kinds(st, KINDS))
     for k in c.observables:
         if k not in KINDS:
             raise CaseError(f"{where}: observable {k!r} unknown; choose from {', '.join(KINDS)}")
@@ -165,7 +165,12 @@ def validate(c) -> None:
     # 9 stations, 3 observables; output times: the case's epochs, checked with the grid)
     for name in ("guidance_neglected", "tracking_neglected", "stations", "observables"):
         v = getattr(c, name)
-        if len(set(v)) != len(v):
+        try:
+            twice = len(set(v)) != len(v)
+        except TypeError:
+            raise CaseError(f"{where}: {name} = {list(v)!r}: an entry is a list or table; give "
+                            f"plain {'names' if name == 'observables' else 'numbers'}") from None
+        if twice:
             raise CaseError(f"{where}: {name} lists an entry twice; name each once")
     _check_observables(where, c, mission)
     _check_own_sigmas(where, c)

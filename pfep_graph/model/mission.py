@@ -25,7 +25,7 @@ from ..data.report_tables import (
 )
 from ..errors import MissionError
 from ..physics.constants import DEG_RAD
-from .network import STATION_KINDS, GnssReceiver, TrackingStation, from_table_5_2
+from .network import STATION_KINDS, TrackingStation, from_table_5_2
 
 DEFAULT_MISSION = "tr-da1569"
 BUNDLED = ("tr-da1569", "gnss-ascent")
@@ -41,8 +41,8 @@ _KEYS = {
     "station": {"id", "name", "latitude_deg", "longitude_deg", "height_m", "location_sigma_m",
                 "clock_sigma_s", "elevation_mask_deg", "max_range_m", "observables"},
     "observable": {"random_sigma", "bias_sigma"},
-    "gnss": {"id", "rate_hz", "sigma_model", "position_sigma_m", "velocity_sigma_m_s",
-             "position_bias_sigma_m", "velocity_bias_sigma_m_s"},
+    "gnss": {"id", "name", "rate_hz", "observables", "position_sigma_enu_m",
+             "velocity_sigma_enu_m_s", "position_bias_sigma_m", "velocity_bias_sigma_m_s"},
 }
 _FRAME_TOL_DEG = 1e-9
 # the stations of a mission other than the report's are numbered 10, 11, ... in file order
@@ -359,23 +359,46 @@ def _station(path, i, tab) -> TrackingStation:
         label_text=sid)
 
 
-def _gnss(path, i, tab) -> GnssReceiver:
+def _sigmas3(r: _Reader, key):
+    v = r.tab.get(key)
+    if v is None:
+        return None
+    if (not isinstance(v, list) or len(v) != 3
+            or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                       and math.isfinite(x) and x > 0 for x in v)):
+        r.fail(key, f"= {v!r} must be [east, north, up] sigmas, each > 0")
+    return tuple(float(x) for x in v)
+
+
+def _gnss(path, i, tab, number: int):
+    """A [[network.gnss]] table as a :class:`pfep_graph.model.gnss.GnssReceiver`."""
     r = _Reader(path, f"network.gnss #{i + 1}", tab, _KEYS["gnss"])
     gid = r.text("id", pattern=_STATION_ID, what="a short id (e.g. 'GNSS-1')")
     r.table = f"network.gnss {gid}"
-    model = r.text("sigma_model", "constant")
-    if model != "constant":
-        r.fail("sigma_model", f"= {model!r}; the one sigma model is 'constant' (the same "
-               "diagonal covariance for every fix)")
     rate = r.real("rate_hz", lo=0.0, lo_open=True)
     step = 10.0 / rate
     if abs(step - round(step)) > 1e-9 or round(step) < 1:
         r.fail("rate_hz", f"= {rate:g} must divide the 10 Hz telemetry rate (10, 5, 2, 1, 0.5 ...)")
-    return GnssReceiver(
-        id=gid, rate_hz=rate, position_sigma_m=r.real("position_sigma_m", 0.0, lo=0.0),
-        velocity_sigma_m_s=r.real("velocity_sigma_m_s", 0.0, lo=0.0),
-        position_bias_sigma_m=r.real("position_bias_sigma_m", 0.0, lo=0.0),
-        velocity_bias_sigma_m_s=r.real("velocity_bias_sigma_m_s", 0.0, lo=0.0), sigma_model=model)
+    kinds = r.tab.get("observables", ["gnss_position", "gnss_velocity"])
+    if (not isinstance(kinds, list) or not kinds or len(set(kinds)) != len(kinds)
+            or any(k not in ("gnss_position", "gnss_velocity") for k in kinds)):
+        r.fail("observables", f"= {kinds!r} must list gnss_position and / or gnss_velocity, once each")
+    kw = {}
+    for key, arg, kind in (("position_sigma_enu_m", "sigma_position_enu_m", "gnss_position"),
+                           ("velocity_sigma_enu_m_s", "sigma_velocity_enu_m_s", "gnss_velocity")):
+        v = _sigmas3(r, key)
+        if kind in kinds and v is None:
+            r.fail(key, f"is missing; {kind} fixes need their [east, north, up] sigmas")
+        if v is not None:
+            kw[arg] = v
+    try:
+        from .gnss import GnssReceiver
+    except ImportError:
+        r.fail(None, "GNSS receivers need the GNSS observables (gnss_position, gnss_velocity), "
+               "which this build does not have; remove the [[network.gnss]] table")
+    return GnssReceiver(number=number, ident=gid, name=r.text("name", gid), kinds=tuple(kinds),
+                        rate_hz=rate, bias_position_sigma_m=r.real("position_bias_sigma_m", 0.0, lo=0.0),
+                        bias_velocity_sigma_m_s=r.real("velocity_bias_sigma_m_s", 0.0, lo=0.0), **kw)
 
 
 def _network(path, doc) -> tuple:
@@ -397,10 +420,11 @@ def _network(path, doc) -> tuple:
     gtabs = r.tab.get("gnss", [])
     if not isinstance(gtabs, list):
         r.fail("gnss", "must be an array of tables: write [[network.gnss]]")
-    gnss = tuple(_gnss(path, i, t) for i, t in enumerate(gtabs))
+    first = FIRST_STATION_NUMBER + len(stations) if not r.has("report_table") else 10
+    gnss = tuple(_gnss(path, i, t, first + i) for i, t in enumerate(gtabs))
     if len(gnss) > 1:
         r.fail("gnss", "one GNSS receiver per mission is supported; give one [[network.gnss]]")
-    clash = sorted(set(ids) & {g.id for g in gnss})
+    clash = sorted(set(ids) & {g.ident for g in gnss})
     if clash:
         r.fail("gnss", f"id {clash[0]!r} is also a station's id; give every tracker its own id")
     if not stations and not gnss:

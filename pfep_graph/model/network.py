@@ -1,4 +1,4 @@
-"""A tracking network: ground stations with their error models, and GNSS receivers.
+"""A tracking network: ground stations with their error models.
 
 A :class:`TrackingStation` is one ground tracker of a mission (docs/schemas.md, "Mission
 file"): a short string identifier (``CNV-FPS16``), a name, its catalogue position, and per
@@ -24,7 +24,7 @@ from ..data.report_tables import DEFAULT_CLOCK_SIGMA_S, ERROR_TYPES
 from ..physics.observables import KINDS
 
 # observables a ground station of a mission file may measure (the tracking model's own
-# kinds, physics/observables.py); GNSS fixes are not a station's (see GnssReceiver)
+# kinds, physics/observables.py); GNSS fixes are not a station's (a mission's GNSS receivers, model/gnss.py)
 STATION_KINDS = ("range", "range_rate", "azimuth", "elevation")
 LOCATION_KINDS = ("latitude", "longitude", "altitude")   # error types 07, 08, 09
 TYPE_OF_NAME = {v: k for k, v in ERROR_TYPES.items()}
@@ -66,6 +66,16 @@ class TrackingStation:
         """The observables this station measures, in :data:`STATION_KINDS` order."""
         return tuple(k for k, _ in self.random_sigmas)
 
+    @property
+    def ident(self) -> str:
+        """The station's identifier (the name flight files and the simulator use)."""
+        return self.id
+
+    @property
+    def observables(self) -> tuple:
+        """The observables this station reports (what the schedule asks a station)."""
+        return self.kinds
+
     def random_sigma(self, kind: str) -> float:
         """White-noise sigma (SI) of an observable of this station."""
         for k, s in self.random_sigmas:
@@ -105,31 +115,3 @@ def from_table_5_2(st, station_id: str) -> TrackingStation:
         loc_north_m=st.loc_north_m, loc_east_m=st.loc_east_m, loc_up_m=st.loc_up_m,
         clock_sigma_s=DEFAULT_CLOCK_SIGMA_S, max_range_m=st.max_range_m,
         elevation_mask_deg=None, label_text=st.label)
-
-
-@dataclass(frozen=True)
-class GnssReceiver:
-    """A GNSS receiver on the vehicle: ECEF position / velocity fixes.
-
-    ``rate_hz`` fixes per second; ``position_sigma_m`` and ``velocity_sigma_m_s`` the
-    per-axis 1-sigma of a fix (the sigma model ``constant``: the same diagonal covariance
-    for every fix); ``position_bias_sigma_m`` / ``velocity_bias_sigma_m_s`` the prior sigma
-    of a constant receiver bias per axis (0: none estimated).
-    """
-
-    id: str
-    rate_hz: float
-    position_sigma_m: float
-    velocity_sigma_m_s: float
-    position_bias_sigma_m: float = 0.0
-    velocity_bias_sigma_m_s: float = 0.0
-    sigma_model: str = "constant"
-
-    @property
-    def kinds(self) -> tuple:
-        out = []
-        if self.position_sigma_m > 0:
-            out.append("gnss_position")
-        if self.velocity_sigma_m_s > 0:
-            out.append("gnss_velocity")
-        return tuple(out)

@@ -18,6 +18,7 @@ from ..data.report_tables import (
     load_error_sources,
     split_code,
 )
+from ..errors import CaseError
 from .cases import Case
 from .mission import get_mission
 
@@ -74,15 +75,22 @@ def coefficient_scale(case: Case, g_scale: float) -> np.ndarray:
     return np.array([g_scale if srcs[p].g_sensitive else 1.0 for p in case.guidance])
 
 
-def tracking_params(case: Case):
+def tracking_params(case: Case, stations=None):
+    """Tracking parameters of the case's codes, with the sigmas of the case's mission's
+    stations (or of ``stations``, station objects with ``number``, ``label`` and
+    ``bias_sigma(error_type)``), a code's own ``tracking_sigma`` replacing its station's."""
     conv = SIGMA_CONVENTION_FACTOR[case.sigma_convention]
     out = []
-    mission = get_mission(case.mission)
+    by_number = {int(s.number): s for s in (stations or get_mission(case.mission).stations)}
     own = dict(case.tracking_sigma)
     for code in case.tracking:
         st, et = split_code(code)
-        s = mission.station(st)
-        sig = own.get(code, s.bias_sigma(et)) * conv * case.tracking_sigma_factor
+        s = by_number[st] if st in by_number else get_mission(case.mission).station(st)
+        try:
+            base = own.get(code, s.bias_sigma(et))
+        except KeyError as exc:
+            raise CaseError(f"case {case.name!r}: tracking code {code}: {exc.args[0]}") from None
+        sig = base * conv * case.tracking_sigma_factor
         if sig <= 0.0:
             raise ValueError(f"tracking code {code}: Table 5-2 sigma is zero; leave it out of the case")
         out.append(Param(code, "tracking", f"{s.label} {ERROR_TYPES[et]}", sig,

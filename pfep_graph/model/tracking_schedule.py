@@ -28,10 +28,11 @@ def station_site(st) -> Site:
     return Site(st.lat_rad, st.lon_rad, st.h_m)
 
 
-def station_kinds(st) -> tuple:
-    """The observables a station measures: a mission station's own, a Table 5-2 radar's
-    range, azimuth and elevation."""
-    return st.kinds if hasattr(st, "kinds") else DEFAULT_KINDS
+def station_kinds(st, kinds) -> tuple:
+    """The observables a station reports: its own ``observables`` (a mission's
+    station) among ``kinds``, else ``kinds``."""
+    own = getattr(st, "observables", None)
+    return tuple(kinds) if own is None else tuple(k for k in kinds if k in own)
 
 
 def station_mask_deg(st, mask_deg: float) -> float:
@@ -41,10 +42,12 @@ def station_mask_deg(st, mask_deg: float) -> float:
 
 
 def random_sigma(st, kind: str) -> float:
-    """White-noise sigma (SI) of a station's observable (a mission station's own, Table 5-2
-    for the report's radars)."""
-    if callable(getattr(st, "random_sigma", None)):
-        return st.random_sigma(kind)
+    """White-noise sigma (SI) of a radar's observable: the station's own
+    ``random_sigma(kind)`` when it has one (a mission's station, which may report
+    range rate), else Table 5-2 (range, azimuth, elevation)."""
+    own = getattr(st, "random_sigma", None)
+    if callable(own):
+        return float(own(kind))
     if kind == "range":
         return st.random_range_m
     if kind == "azimuth":
@@ -136,9 +139,7 @@ def schedule(nom, stations, rate_hz: float = 1.0, kinds=DEFAULT_KINDS,
             continue
         for i, st in enumerate(stations):
             if vis[i, j]:
-                for kind in kinds:
-                    if kind not in station_kinds(st):
-                        continue
+                for kind in station_kinds(st, kinds):
                     rows.append((t, j, k, st.number, kind, random_sigma(st, kind)))
     if not rows:
         return Schedule(np.zeros(0), np.zeros(0, int), np.zeros(0, int), np.zeros(0, int), (), np.zeros(0))

@@ -98,9 +98,8 @@ class Page:
 def run_report(summary: dict, out_dir) -> Path:
     """The main job's report: one page over every section of summary.json."""
     name = summary.get("mission", {}).get("name", "tr-da1569")
-    pg = Page("pfep-graph: nominal Saturn V-class ascent, PFEP reproduction, factor graph, reconstruction"
-              if name == "tr-da1569" else f"pfep-graph: mission {name}, covariance analysis and "
-              "factor graph")
+    pg = Page("pfep-graph: nominal Saturn V-class ascent, PFEP reproduction, factor graph, "
+              "reconstruction" if name == "tr-da1569" else f"pfep-graph: mission {name}")
     pg.p("Post-flight reconstruction of a powered ascent from inertial-platform telemetry and radar "
          "tracking in one GTSAM factor graph, and the 1967 Powered Flight Error Propagation Program "
          "(TR-DA1569) reproduced. Units SI unless stated; figure numbers are the report's where they "
@@ -171,16 +170,7 @@ def run_report(summary: dict, out_dir) -> Path:
                  "within 25 %": v.get("within_25pct"), "within 2x": v.get("within_2x")}
                 for k, v in rep.get("tables", {}).items() if v.get("n_ratios")]
         pg.table(rows)
-    mis = summary.get("mission", {})
-    if mis:
-        pg.h2("7. The mission's tracking: information shares and leave-one-out", "mission")
-        pg.kv(mis, ["name", "stations", "observables", "case"])
-        pg.p("Which tracker and observable carries the information about each parameter, and the "
-             "final uncertainty with trackers or kinds of tracking removed, from the information "
-             "form (not re-runs): mission_information.md, information_shares.csv, "
-             "leave_one_out.csv.")
-        pg.table([{"scenario": r["scenario"], "RMSP end (m)": r["rmsp_end_m"],
-                   "RMSV end (m/s)": r["rmsv_end_m_s"]} for r in mis.get("leave_one_out", [])])
+    _mission_section(pg, summary.get("mission", {}))
     return pg.write(Path(out_dir) / "report.html")
 
 
@@ -215,6 +205,19 @@ def _model_section(pg: Page, summary: dict) -> None:
          "1e-9; the calibration of one member would separate each):")
     pg.table([{"sources": ", ".join(g["sources"]), "information ratio": g["information_ratio"],
                "calibrate one of": ", ".join(g["calibrate_one_of"])} for g in sep.get("groups", [])])
+
+
+def _mission_section(pg, mis: dict) -> None:
+    """Section 7 of the run's page: the mission's information shares and leave-one-out."""
+    if not mis:
+        return
+    pg.h2("7. The mission's tracking: information shares and leave-one-out", "mission")
+    pg.kv(mis, ["name", "stations", "observables", "case"])
+    pg.p("Which tracker and observable carries the information about each parameter, and the "
+         "final uncertainty with trackers or kinds of tracking removed, from the information "
+         "form (not re-runs): mission_information.md, information_shares.csv, leave_one_out.csv.")
+    pg.table([{"scenario": r["scenario"], "RMSP end (m)": r["rmsp_end_m"],
+               "RMSV end (m/s)": r["rmsv_end_m_s"]} for r in mis.get("leave_one_out", [])])
 
 
 def reconstruction_report(rec, summary: dict, stats: list, screen: list, out_dir) -> Path:
