@@ -301,3 +301,37 @@ def test_bundled_mission_file_by_path_is_the_bundled_mission(tmp_path):
     with pytest.raises(MissionError, match="already the name of"):
         get_mission(str(p))
     assert Path(get_mission("gnss-ascent").nominal_path).is_file()
+
+
+def test_reference_trajectory_from_a_flights_telemetry(tmp_path, capsys):
+    """[trajectory] flight = FILE: the trajectory the flight's telemetry implies from the pad.
+    On the nominal's own telemetry it is the nominal (defined the same way, docs/design.md,
+    "Nominal ascent"); on a simulated flight it is that flight's telemetry-implied track, whose
+    distance from the nominal is the flight's dispersion (km), not zero."""
+    from pfep_graph.data import nominal
+    nom = nominal.load()
+    again = nominal.from_telemetry(nom.frame, nom.telemetry)
+    assert np.max(np.abs(again.x_li - nom.x_li)) < 1e-6
+    assert np.max(np.abs(again.alt_m - nom.alt_m)) < 1e-6
+    fl = tmp_path / "fl.h5"
+    assert cli.main(["simulate", "--seed", "3", "--out", str(fl), "-q"]) == 0
+    text = ('[mission]\nname = "t-from-flight"\n[launch]\nlatitude_deg = 28.6082888\n'
+            'longitude_deg = -80.604114\nazimuth_deg = 91.503\n[trajectory]\nflight = "fl.h5"\n'
+            '[platform]\nsources = [1, 2, 10, 17]\n[[network.station]]\nid = "CAPE-R"\n'
+            'latitude_deg = 28.48\nlongitude_deg = -80.58\nmax_range_m = 5e6\n'
+            'observables.range = { random_sigma = 10.0, bias_sigma = 20.0 }\n'
+            'observables.range_rate = { random_sigma = 0.1 }\n')
+    p = tmp_path / "m.toml"
+    p.write_text(text, encoding="utf-8")
+    m = get_mission(str(p))
+    ref = m.nominal()
+    d = np.max(np.linalg.norm(ref.r_li_m - nom.r_li_m, axis=1))
+    assert 10.0 < d < 1e5, d
+    ls = linearize.build(get_case(None, mission=m), ref)
+    res = sequential.run(ls)
+    assert _rel(graph.solve_covariance(ls).full_covariance(), res.p_final) < TOL
+    both = tmp_path / "both.toml"
+    both.write_text(text.replace('flight = "fl.h5"', 'flight = "fl.h5"\nnominal = "x.h5"')
+                    .replace("t-from-flight", "t-both"), encoding="utf-8")
+    with pytest.raises(MissionError, match=r"\[trajectory\]: give one of nominal"):
+        load_mission_file(both)

@@ -202,6 +202,34 @@ def read_file(path) -> Nominal:
                    lon_deg=lon, alt_m=alt, events=tuple(zip(en, et.tolist())), attrs=attrs)
 
 
+def from_telemetry(frame: LaunchFrame, telemetry: Telemetry, source: str = "") -> Nominal:
+    """A reference trajectory built from a flight's telemetry: the state the telemetry implies
+    (the project's dynamics, :func:`integrate_telemetry`) from the pad at rest on the rotating
+    Earth at liftoff, as the bundled nominal is defined. No mass or events (unknown from
+    telemetry: ``mass_kg`` is NaN); ``a_pi_m_s2`` is each interval's mean sensed acceleration."""
+    r0 = frame.r_pad_li_m
+    x0 = np.hstack([r0, np.cross(frame.omega_li_rad_s, r0)])
+    t = telemetry.t_s
+    x = integrate_telemetry(x0, telemetry, frame.pole_li)
+    r_ecef, v_ecef = frame.li_to_ecef(t, x[:, :3], x[:, 3:])
+    lat, lon, h = ecef_to_geodetic(r_ecef)
+    a = telemetry.dv_pi_m_s / np.diff(t)[:, None]
+    attrs = {"pad_lat_deg": frame.lat_rad / DEG_RAD, "pad_lon_deg": frame.lon_rad / DEG_RAD,
+             "pad_h_m": frame.h_m, "azimuth_deg": frame.azimuth_rad / DEG_RAD,
+             "provenance": f"built from the telemetry of {source or 'a flight'}"}
+    return Nominal(frame=frame, telemetry=telemetry, x_li=x, a_pi_m_s2=np.vstack([a, a[-1:]]),
+                   mass_kg=np.full(t.size, np.nan), r_ecef_m=r_ecef, v_ecef_m_s=v_ecef,
+                   lat_deg=lat / DEG_RAD, lon_deg=lon / DEG_RAD, alt_m=h, events=(), attrs=attrs)
+
+
+@lru_cache(maxsize=4)
+def from_flight(path: str) -> Nominal:
+    """:func:`from_telemetry` of a flight file's telemetry and launch frame."""
+    from . import flight
+    fl = flight.read_file(path)
+    return from_telemetry(fl.frame, fl.telemetry, str(path))
+
+
 @lru_cache(maxsize=4)
 def load(path: str | None = None) -> Nominal:
     """The bundled nominal ascent (or a given file)."""

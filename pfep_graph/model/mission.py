@@ -35,7 +35,7 @@ _TOP = {"mission", "launch", "trajectory", "platform", "network"}
 _KEYS = {
     "mission": {"name", "description", "case"},
     "launch": {"latitude_deg", "longitude_deg", "height_m", "azimuth_deg"},
-    "trajectory": {"nominal"},
+    "trajectory": {"nominal", "flight"},
     "platform": {"sources", "neglected", "sigma", "sigma_convention", "g_sensitive_scale"},
     "network": {"report_table", "station_ids", "station", "gnss"},
     "station": {"id", "name", "latitude_deg", "longitude_deg", "height_m", "location_sigma_m",
@@ -77,6 +77,7 @@ class Mission:
     stations: tuple
     gnss: tuple
     case: str
+    reference: str = "nominal"          # "nominal": a nominal-schema file; "flight": a flight's telemetry
 
     @property
     def station_numbers(self) -> tuple:
@@ -101,6 +102,8 @@ class Mission:
     def nominal(self):
         """The reference trajectory (schema ``nominal``)."""
         from ..data import nominal
+        if self.reference == "flight":
+            return nominal.from_flight(str(self.nominal_path))
         return nominal.load(str(self.nominal_path))
 
 
@@ -218,21 +221,26 @@ def _resolve(path: Path, name: str) -> Path:
     return (path.parent / name).resolve()
 
 
-def _trajectory(path, doc, launch) -> Path:
+def _trajectory(path, doc, launch) -> tuple:
+    """(path, "nominal" | "flight") of the reference trajectory, checked against [launch]."""
     from ..data import nominal
     r = _Reader(path, "trajectory", doc.get("trajectory", {}), _KEYS["trajectory"])
-    rel = r.text("nominal", what="the path of a nominal-schema HDF5 file (relative to the "
-                 "mission file's folder)")
+    if r.has("nominal") == r.has("flight"):
+        r.fail(None, "give one of nominal = \"FILE\" (a nominal-schema file) or flight = "
+               "\"FILE\" (a flight file: the trajectory its telemetry implies)")
+    kind = "nominal" if r.has("nominal") else "flight"
+    rel = r.text(kind, what=f"the path of a {kind}-schema HDF5 file (relative to the mission "
+                 "file's folder)")
     p = _resolve(path, rel)
     if not p.is_file():
-        r.fail("nominal", f"= {rel!r}: file {p} not found; give a file in the nominal schema "
-               "(docs/schemas.md), e.g. made with scripts/generate_nominal.py")
+        r.fail(kind, f"= {rel!r}: file {p} not found; give a file in the {kind} schema "
+               "(docs/schemas.md)")
     try:
-        nom = nominal.load(str(p))
+        nom = nominal.load(str(p)) if kind == "nominal" else nominal.from_flight(str(p))
     except MissionError:
         raise
     except Exception as exc:  # noqa: BLE001 - the reader's own message names the dataset
-        r.fail("nominal", f"= {rel!r}: {exc}")
+        r.fail(kind, f"= {rel!r}: {exc}")
     a = nom.attrs
     for key, attr in (("latitude_deg", "pad_lat_deg"), ("longitude_deg", "pad_lon_deg"),
                       ("height_m", "pad_h_m"), ("azimuth_deg", "azimuth_deg")):
@@ -243,7 +251,7 @@ def _trajectory(path, doc, launch) -> Path:
                                f"trajectory's {attr} = {float(a[attr])!r} ({p.name}); the launch "
                                "site and azimuth define the platform frame of that trajectory: "
                                "make them agree")
-    return p
+    return p, kind
 
 
 def _source_key(r: _Reader, key, value_key):
@@ -448,12 +456,13 @@ def load_mission_file(path) -> Mission:
     m = _Reader(path, "mission", doc["mission"], _KEYS["mission"])
     name = m.text("name", pattern=_NAME, what="a name of letters, digits, '_' and '-'")
     launch = _launch(path, doc)
-    nom_path = _trajectory(path, doc, launch)
+    nom_path, reference = _trajectory(path, doc, launch)
     plat = _platform(path, doc, load_nominal_model()[0])
     stations, gnss = _network(path, doc)
     case = m.text("case", name, pattern=_NAME, what="the name of the mission's default case")
     return Mission(name=name, description=m.text("description", ""), path=path, **launch,
-                   nominal_path=nom_path, **plat, stations=stations, gnss=gnss, case=case)
+                   nominal_path=nom_path, **plat, stations=stations, gnss=gnss, case=case,
+                   reference=reference)
 
 
 def error_type_name(et: int) -> str:
