@@ -48,7 +48,9 @@ def _check_tracking_code(where: str, code, mission) -> None:
                                             f" in mission {mission.name!r}"))
     station = mission.station(st)
     if mission.name == DEFAULT_MISSION:
-        if et not in (1, 3, 4, 7, 8, 9, 10):
+        # range rate (02): for radars given with their own range-rate sigma (linearize's
+        # ``stations``); the bundled ones have none, which the linearisation says
+        if et not in (1, 2, 3, 4, 7, 8, 9, 10):
             raise CaseError(f"{where}: tracking code {code}: error type {et:02d} "
                             f"({ERROR_TYPES[et]}) has no bias sigma in Table 5-2")
         return
@@ -91,9 +93,12 @@ def _check_observables(where: str, c, mission) -> None:
     for k in c.observables:
         if k not in KINDS:
             raise CaseError(f"{where}: observable {k!r} unknown; choose from {', '.join(KINDS)}")
-        if mission.name == DEFAULT_MISSION and k not in DEFAULT_KINDS:
-            raise CaseError(f"{where}: observable {k!r}: Table 5-2 gives random errors only for "
-                            "range, azimuth and elevation")
+        if mission.name == DEFAULT_MISSION:
+            if k not in DEFAULT_KINDS + ("range_rate",):
+                raise CaseError(f"{where}: observable {k!r}: Table 5-2 gives random errors only "
+                                "for range, azimuth and elevation (range_rate: for stations that "
+                                "give its sigma, a mission's)")
+            continue
         if k not in measured and c.stations:
             raise CaseError(f"{where}: observable {k!r}: no station of the case measures it in "
                             f"mission {mission.name!r} (they measure {', '.join(sorted(measured))})")

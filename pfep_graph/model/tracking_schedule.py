@@ -127,6 +127,10 @@ def schedule(nom, stations, rate_hz: float = 1.0, kinds=DEFAULT_KINDS,
     for k in kinds:
         if k not in KINDS:
             raise ValueError(f"unknown observable {k!r}; choose from {', '.join(KINDS)}")
+        if stations and not any(station_kinds(st, (k,)) for st in stations):
+            raise ValueError(f"observable {k!r}: none of the stations "
+                             f"({', '.join(st.label for st in stations)}) reports it; give "
+                             "stations that do (a mission's, with its random sigma) or leave it out")
     ep = epoch_grid(nom, rate_hz) if epochs is None else np.asarray(epochs)
     vis = visibility_mask(nom, stations, mask_deg, samples=ep)
     period = 1.0 / rate_hz
