@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from pfep_graph import cli
+from pfep_graph.analysis import mission_report
 from pfep_graph.data import load_stations
 from pfep_graph.errors import CaseError, MissionError
 from pfep_graph.estimation import graph, information, linearize, sequential
@@ -199,7 +200,7 @@ def test_leave_one_out_equals_rerunning_without_the_station(gnss):
     """Remove the optical tracker, or keep only the radar's range: the information form's
     answer against the filter re-run on a case without those observations."""
     m, case, ls = gnss
-    form = information.build(ls, lambda n: m.station(n).id)
+    form = information.build(ls, mission_report.tracker_id(m))
     groups = form.groups
     keep = [i for i, g in enumerate(groups) if g[0] != "AND-EOTS"]
     rerun = sequential.run(linearize.build(replace(case, stations=(10,)), m.nominal())).p_final

@@ -33,7 +33,7 @@ def tracker_class(mission, tracker: str) -> str:
     return "radar" if any(k in RADAR_KINDS for k in st.kinds) else "optical"
 
 
-def _tracker_id(mission):
+def tracker_id(mission):
     ids = {s.number: s.id for s in mission.stations}
     ids.update({g.number: g.ident for g in mission.gnss})
     return lambda num: ids.get(num, str(num))
@@ -109,7 +109,7 @@ def _markdown(mission, ls, share, groups, loo) -> str:
 def mission_section(mission, ls, out_dir, progress: Progress = SILENT) -> dict:
     """Section ``mission`` (see the module docstring)."""
     progress.info(f"mission {mission.name}: information shares and leave-one-out")
-    form = information.build(ls, _tracker_id(mission))
+    form = information.build(ls, tracker_id(mission))
     share = shares_by_param = information.shares(form)
     loo = leave_one_out(mission, form)
     out = Path(out_dir)

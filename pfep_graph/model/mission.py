@@ -36,7 +36,8 @@ _KEYS = {
     "mission": {"name", "description", "case"},
     "launch": {"latitude_deg", "longitude_deg", "height_m", "azimuth_deg"},
     "trajectory": {"nominal", "flight"},
-    "platform": {"sources", "neglected", "sigma", "sigma_convention", "g_sensitive_scale"},
+    "platform": {"sources", "neglected", "sigma", "sigma_convention", "g_sensitive_scale",
+                 "telemetry_quantum_m_s"},
     "network": {"report_table", "station_ids", "station", "gnss"},
     "station": {"id", "name", "latitude_deg", "longitude_deg", "height_m", "location_sigma_m",
                 "clock_sigma_s", "elevation_mask_deg", "max_range_m", "observables"},
@@ -78,6 +79,7 @@ class Mission:
     gnss: tuple
     case: str
     reference: str = "nominal"          # "nominal": a nominal-schema file; "flight": a flight's telemetry
+    telemetry_quantum_m_s: float = 0.05  # the platform's velocity pulse (what flights are simulated with)
 
     @property
     def station_numbers(self) -> tuple:
@@ -298,7 +300,8 @@ def _platform(path, doc, n_default) -> dict:
                                 and math.isfinite(g) and g > 0)):
         r.fail("g_sensitive_scale", f"= {g!r}; use 'inferred' or a positive number")
     return {"sources": tuple(srcs), "neglected": tuple(neg), "source_sigma": tuple(sorted(pairs)),
-            "sigma_convention": conv, "g_sensitive_scale": g if g == "inferred" else float(g)}
+            "sigma_convention": conv, "g_sensitive_scale": g if g == "inferred" else float(g),
+            "telemetry_quantum_m_s": r.real("telemetry_quantum_m_s", 0.05, lo=0.0, hi=1.0)}
 
 
 def _report_network(path, r: _Reader) -> tuple:
