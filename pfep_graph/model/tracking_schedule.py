@@ -119,11 +119,19 @@ class Schedule:
         return self.t_s.size
 
 
+def station_kinds(st, kinds) -> tuple:
+    """The observables a station reports: its own ``observables`` (a mission's
+    station) among ``kinds``, else ``kinds``."""
+    own = getattr(st, "observables", None)
+    return tuple(kinds) if own is None else tuple(k for k in kinds if k in own)
+
+
 def schedule(nom, stations, rate_hz: float = 1.0, kinds=DEFAULT_KINDS,
              mask_deg: float = ELEVATION_MASK_DEG, epochs=None,
              t_min_s: float = 0.0, t_max_s: float | None = None) -> Schedule:
     """Observation schedule: every epoch (except liftoff and a final epoch off
-    the rate grid) at which a station sees the vehicle, ``kinds`` each."""
+    the rate grid) at which a station sees the vehicle, ``kinds`` each (those
+    of ``kinds`` the station reports, :func:`station_kinds`)."""
     for k in kinds:
         if k not in KINDS:
             raise ValueError(f"unknown observable {k!r}; choose from {', '.join(KINDS)}")
