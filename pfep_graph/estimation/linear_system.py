@@ -219,8 +219,8 @@ def _fix_rows(receivers, nom, ep, sigma_factor: float, trk_index: dict):
 def _radar_rows(case, nom, stations, ep, trk_index):
     """The scheduled radar observations: (schedule, h, g_idx, g_val, code)."""
     try:
-        sch = schedule(nom, stations, case.rate_hz, case.observables, case.elevation_mask_deg,
-                       epochs=ep)
+        sch = schedule(nom, stations, case.rate_hz, tuple(k for k in case.observables if k in KINDS),
+                       case.elevation_mask_deg, epochs=ep)
     except ValueError as exc:
         raise CaseError(f"case {case.name!r}: {exc}") from None
     m = len(sch)

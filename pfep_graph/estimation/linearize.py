@@ -21,9 +21,12 @@ SCHEMA = "linear_system"
 SCHEMA_VERSION = 1
 
 
-def build(case: Case, nom, epochs=None, stations=None, receivers=()) -> LinearSystem:
+def build(case: Case, nom, epochs=None, stations=None, receivers=None) -> LinearSystem:
     """Linearise a case at the nominal ascent (``stations``, ``receivers``: see
-    :func:`.linear_system.assemble`)."""
+    :func:`.linear_system.assemble`; by default the receivers of the case's mission whose
+    fixes the case asks for, :func:`pfep_graph.model.cases.receivers_for`)."""
+    from ..model.cases import receivers_for
+    receivers = receivers_for(case) if receivers is None else receivers
     return assemble(case, nom, resolve_g_scale(case, nom), epochs, stations=stations,
                     receivers=receivers)
 

@@ -8,7 +8,7 @@ import math
 
 from ..data.report_tables import ERROR_TYPES, split_code
 from ..errors import CaseError, InputError
-from ..physics.observables import KINDS
+from ..physics.observables import FIX_KINDS, KINDS
 from .mission import DEFAULT_MISSION, get_mission
 from .tracking_schedule import DEFAULT_KINDS, station_kinds
 
@@ -90,16 +90,24 @@ def _check_observables(where: str, c, mission) -> None:
     for st in mission.stations:
         if st.number in c.stations:
             measured.update(station_kinds(st, KINDS))
+    for rc in mission.gnss:
+        measured.update(rc.kinds)
     for k in c.observables:
-        if k not in KINDS:
-            raise CaseError(f"{where}: observable {k!r} unknown; choose from {', '.join(KINDS)}")
+        if k not in KINDS and k not in FIX_KINDS:
+            raise CaseError(f"{where}: observable {k!r} unknown; choose from "
+                            f"{', '.join((*KINDS, *FIX_KINDS))}")
+        if k in FIX_KINDS:
+            if k not in measured:
+                raise CaseError(f"{where}: observable {k!r}: mission {mission.name!r} has no GNSS "
+                                "receiver reporting it ([[network.gnss]])")
+            continue
         if mission.name == DEFAULT_MISSION:
             if k not in DEFAULT_KINDS + ("range_rate",):
                 raise CaseError(f"{where}: observable {k!r}: Table 5-2 gives random errors only "
                                 "for range, azimuth and elevation (range_rate: for stations that "
                                 "give its sigma, a mission's)")
             continue
-        if k not in measured and c.stations:
+        if k not in measured and (c.stations or k in FIX_KINDS):
             raise CaseError(f"{where}: observable {k!r}: no station of the case measures it in "
                             f"mission {mission.name!r} (they measure {', '.join(sorted(measured))})")
     if not c.observables:

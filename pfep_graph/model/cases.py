@@ -282,8 +282,7 @@ def mission_case(mission) -> Case:
     return Case(mission.case, mission.description or f"mission {mission.name}",
                 guidance=mission.sources, guidance_neglected=mission.neglected,
                 tracking=codes, stations=mission.station_numbers,
-                observables=tuple(k for k in mission.observables if k in KINDS),
-                sigma_convention=mission.sigma_convention,
+                observables=mission.observables, sigma_convention=mission.sigma_convention,
                 g_sensitive_scale=mission.g_sensitive_scale, mission=mission.name,
                 guidance_sigma=mission.source_sigma)
 
@@ -428,8 +427,7 @@ def _blank_case(name: str, mission) -> Case:
     """A case file's case without a base: nothing estimated, the mission's network."""
     if mission.name == DEFAULT_MISSION:
         return Case(name)
-    return Case(name, stations=mission.station_numbers,
-                observables=tuple(k for k in mission.observables if k in KINDS),
+    return Case(name, stations=mission.station_numbers, observables=mission.observables,
                 mission=mission.name)
 
 
@@ -528,6 +526,17 @@ def _case_from_table(path: Path, name: str, tab: dict, base: Case, mission=None)
         raise CaseError(f"{path}: {exc}") from None
     _check_grid(where, case)
     return case
+
+
+def receivers_for(case: Case) -> tuple:
+    """The GNSS receivers of the case's mission, each with the fixes the case asks for."""
+    from dataclasses import replace as _replace
+    out = []
+    for rc in get_mission(case.mission).gnss:
+        kinds = tuple(k for k in rc.kinds if k in case.observables)
+        if kinds:
+            out.append(_replace(rc, kinds=kinds))
+    return tuple(out)
 
 
 def stations_for(case: Case):
