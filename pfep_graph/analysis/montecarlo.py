@@ -42,6 +42,8 @@ class MonteCarloConfig:
     outlier_fraction: float = 0.0
     robust: str | None = None
     seed0: int = 1000
+    mission: str | None = None          # name or file (default tr-da1569); "reconstruction" means
+                                        # the mission's own case for another mission
 
 
 def run_one(seed: int, cfg: MonteCarloConfig) -> dict:
@@ -50,10 +52,16 @@ def run_one(seed: int, cfg: MonteCarloConfig) -> dict:
     from . import simulate
     from .reconstruction_outputs import truth_comparison
     t0 = time.perf_counter()
+    from ..model.cases import get_case, receivers_for
+    from ..model.mission import DEFAULT_MISSION, get_mission
+    mission = get_mission(cfg.mission)
     fl = simulate.simulate(seed=seed, case=cfg.truth_case, rate_hz=cfg.rate_hz,
-                           malfunction=cfg.malfunction, outlier_fraction=cfg.outlier_fraction)
+                           malfunction=cfg.malfunction, outlier_fraction=cfg.outlier_fraction,
+                           mission=cfg.mission)
+    own = mission.name != DEFAULT_MISSION
+    case = get_case(None if own and cfg.case == "reconstruction" else cfg.case, mission=mission)
     try:
-        rec = reconstruct.reconstruct(fl, cfg.case, robust=cfg.robust)
+        rec = reconstruct.reconstruct(fl, case, robust=cfg.robust, receivers=receivers_for(case))
     except Exception as exc:  # noqa: BLE001 - a failed run is recorded, not fatal
         return {"seed": seed, "converged": False, "error": f"{exc.__class__.__name__}: {exc}",
                 "seconds": time.perf_counter() - t0}

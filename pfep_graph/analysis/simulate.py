@@ -66,6 +66,8 @@ class SimulationOptions:
     thrust_dispersion: float = THRUST_DISPERSION
     elevation_mask_deg: float = 3.0
     telemetry_rate_hz: float = 10.0      # must divide the 10 Hz grid: 10, 5, 2, 1
+    mission: str | None = None           # the mission (name or file; default tr-da1569): its
+                                         # reference trajectory, stations and receivers
 
 
 def _draw_truth(case: Case, rng, malfunction, stations=None):
@@ -260,9 +262,19 @@ def simulate(opts: SimulationOptions | None = None, nom=None, errors: dict | Non
     """
     from ..data import nominal as nominal_mod
     opts = replace(opts or SimulationOptions(), **kw)
-    nom = nom or nominal_mod.load()
+    from ..model.cases import receivers_for, stations_for
+    from ..model.mission import DEFAULT_MISSION, get_mission
+    mission = get_mission(opts.mission)
+    own_network = mission.name != DEFAULT_MISSION
+    nom = nom or (mission.nominal() if own_network else nominal_mod.load())
     rng = np.random.default_rng(opts.seed)
-    case = get_case(opts.case)
+    # the report's mission: the case named (default 'reconstruction'); another: its own case
+    case = get_case(opts.case if opts.case != "reconstruction" or not own_network else None,
+                    mission=mission)
+    if own_network and stations is None:
+        stations = stations_for(case)
+    if not receivers:
+        receivers = receivers_for(case)
     g, e, t, w = _draw_truth(case, rng, opts.malfunction, stations)
     if errors:
         for i, p in enumerate(g):

@@ -12,6 +12,7 @@ from .common import (
     EXIT_OK,
     add_case_options,
     add_dashboard,
+    add_mission,
     check_malfunction_source,
     check_workers,
     epoch0_arg,
@@ -30,7 +31,10 @@ def add_simulate(subs):
              "pfep-graph simulate --seed 7 --out flight.h5 --malfunction 1:10")
     sm.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     sm.add_argument("--out", type=Path, required=True, help="flight file to write (HDF5; required)")
-    sm.add_argument("--case", default="reconstruction", help="error model of the truth (named case)")
+    sm.add_argument("--case", default="reconstruction",
+                    help="error model of the truth (named case; default 'reconstruction', for another "
+                         "mission than tr-da1569 its own case)")
+    add_mission(sm)
     sm.add_argument("--rate", type=float, default=1.0, help="radar observations per second (default 1)")
     sm.add_argument("--telemetry-rate", type=float, default=10.0,
                     help="telemetry samples per second (divides 10; default 10)")
@@ -71,7 +75,7 @@ def cmd_simulate(args, progress):
         fl = simulate.simulate(seed=args.seed, case=args.case, rate_hz=args.rate, malfunction=mal,
                                outlier_fraction=args.outliers, dropout_fraction=args.dropouts,
                                quantum_m_s=args.quantum, thrust_dispersion=args.thrust_dispersion,
-                               telemetry_rate_hz=args.telemetry_rate)
+                               telemetry_rate_hz=args.telemetry_rate, mission=args.mission)
     except ValueError as exc:
         raise InputError(str(exc)) from None
     flight.write(fl, args.out)
@@ -86,7 +90,8 @@ def add_reconstruct(subs):
              "pfep-graph reconstruct flight.h5 --out rec/ --robust huber")
     rc.add_argument("flight", type=Path, help="flight file (HDF5, see the flight schema)")
     rc.add_argument("--out", type=Path, required=True, help="output folder (required)")
-    add_case_options(rc, case_help="estimation model (named case)", default="reconstruction")
+    add_case_options(rc, case_help="estimation model (named case; default 'reconstruction', for "
+                     "another mission than tr-da1569 its own case)", default="reconstruction")
     rc.add_argument("--robust", choices=("huber",), default=None, help="Huber re-weighting of radar residuals")
     rc.add_argument("--edit-sigma", type=float, default=5.0,
                     help="edit (and report) residuals beyond this many sigmas (default 5; 0 = no editing)")
@@ -114,10 +119,17 @@ def cmd_reconstruct(args, progress):
     if not (args.epoch0 or fl.attrs.get("epoch0_utc")):
         raise InputError(f"{args.flight} has no epoch0_utc attribute: give --epoch0 (UTC of liftoff, "
                          "for the OEM), e.g. --epoch0 1972-12-07T05:33:00Z")
-    case = get_case(args.case, args.case_file)
+    from ..model.cases import receivers_for
+    from ..model.mission import DEFAULT_MISSION, flight_for_mission, get_mission
+    mission = get_mission(args.mission)
+    own = mission.name != DEFAULT_MISSION
+    case = get_case(None if own and args.case == "reconstruction" else args.case, args.case_file,
+                    mission)
+    fl = flight_for_mission(fl, mission)
     rec = reconstruct.reconstruct(fl, case, robust=args.robust,
                                   edit_sigma=args.edit_sigma if args.edit_sigma > 0 else None,
-                                  progress=progress, false_alarm_rate=args.false_alarm_rate)
+                                  progress=progress, false_alarm_rate=args.false_alarm_rate,
+                                  receivers=receivers_for(case))
     s = reconstruction_outputs(rec, args.out, args.epoch0)
     msg = (f"converged in {s['iterations']} iterations; chi2/dof {s['chi2_per_dof']:.3f}; "
            f"RMSP {s['rmsp_end_m']:.1f} m at the end; {s['edited']} residuals edited; flagged: "
@@ -155,7 +167,10 @@ def add_montecarlo(subs):
                     help="an existing Dask scheduler (default: a local cluster)")
     mc.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
     add_dashboard(mc)
-    mc.add_argument("--case", default="reconstruction", help="estimation model (named case)")
+    mc.add_argument("--case", default="reconstruction",
+                    help="estimation model (named case; default 'reconstruction', for another mission "
+                         "than tr-da1569 its own case)")
+    add_mission(mc)
     mc.add_argument("--truth-case", default=None, help="error model of the simulated truth (default: --case)")
     mc.add_argument("--malfunction", default=None, metavar="SOURCE:FACTOR",
                     help="inject one source at FACTOR times its sigma in every flight")
@@ -193,11 +208,19 @@ def cmd_montecarlo(args, progress):
     out_folder(args.figures, "--figures")
     mal = malfunction(args.malfunction)
     from ..model.cases import get_case
-    get_case(args.case)                              # both names checked before any worker starts
-    check_malfunction_source(args.malfunction, mal, args.truth_case or args.case)
+    from ..model.mission import DEFAULT_MISSION, get_mission
+    mission = get_mission(args.mission)
+    if mission.name == DEFAULT_MISSION:
+        get_case(args.case)                          # both names checked before any worker starts
+        check_malfunction_source(args.malfunction, mal, args.truth_case or args.case)
+    else:
+        get_case(None if args.case == "reconstruction" else args.case, mission=mission)
     cfg = montecarlo.MonteCarloConfig(truth_case=args.truth_case or args.case, case=args.case,
                                       rate_hz=args.rate, malfunction=mal, outlier_fraction=args.outliers,
-                                      robust=args.robust, seed0=args.seed0)
+                                      robust=args.robust, seed0=args.seed0,
+                                      mission=None if args.mission is None else str(
+                                          mission.path if mission.name not in ("tr-da1569", "gnss-ascent")
+                                          else mission.name))
     runs = montecarlo.run(args.runs, args.out, cfg, scheduler=args.scheduler, n_workers=args.workers,
                           progress=progress, dashboard=args.dashboard)
     st = montecarlo.statistics(runs, malfunction_source=mal[0] if mal else None)

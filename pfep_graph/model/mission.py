@@ -470,3 +470,40 @@ def load_mission_file(path) -> Mission:
 
 def error_type_name(et: int) -> str:
     return ERROR_TYPES[et]
+
+
+def flight_for_mission(flight, mission):
+    """The flight with its stations and GNSS receivers numbered as the mission's, matched by
+    identifier (so the mission's prior sigmas and codes apply); a station or receiver the
+    mission does not define is refused, naming it and the mission's trackers."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    own = {s.id: s.number for s in mission.stations}
+    own.update({g.ident: g.number for g in mission.gnss})
+    ids = {n: flight.station_ids[n] for n in flight.stations}
+    ids.update({n: r[0] for n, r in flight.receivers.items()})
+    unknown = sorted(i for i in ids.values() if i not in own)
+    if unknown:
+        raise MissionError(f"the flight's station {unknown[0]!r} is not a station of mission "
+                           f"{mission.name!r} (its trackers: {', '.join(own) or 'none'}); define it "
+                           "in the mission file ([[network.station]] with this id) or choose the "
+                           "mission of the flight with --mission")
+    new = {n: own[i] for n, i in ids.items()}
+    if all(n == m for n, m in new.items()):
+        return flight
+    num = np.vectorize(lambda n: new[int(n)], otypes=[int])
+    truth = flight.truth
+    if truth is not None and len(truth.get("tracking_code", ())):
+        codes = np.asarray(truth["tracking_code"])
+        truth = dict(truth, tracking_code=np.array(
+            [100 * new[int(c) // 100] + int(c) % 100 for c in codes], dtype=np.int64))
+    gnss = flight.gnss
+    if gnss is not None and len(gnss):
+        gnss = replace(gnss, receiver=num(gnss.receiver))
+    return replace(flight, radar_station=num(flight.radar_station) if flight.n_obs else flight.radar_station,
+                   stations={new[n]: p for n, p in flight.stations.items()},
+                   station_ids={new[n]: flight.station_ids[n] for n in flight.stations},
+                   station_names={new[n]: flight.station_names.get(n, ids[n]) for n in flight.stations},
+                   receivers={new[n]: r for n, r in flight.receivers.items()}, gnss=gnss, truth=truth)
