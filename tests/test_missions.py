@@ -143,6 +143,7 @@ def test_user_stations_run_a_covariance_study(tmp_path, capsys):
     cf = tmp_path / "cases.toml"
     cf.write_text(f'[case.radar_only]\nbase = "{m.name}"\nstations = ["XYZ-RADAR1"]\n'
                   'tracking = [1001, 1002, 1003, 1004, 1007, 1008, 1009]\n'
+                  'observables = ["range", "range_rate", "azimuth", "elevation"]\n'
                   'guidance_sigma = { acc_bias_x = 1e-2 }\n', encoding="utf-8")
     c = load_case_file(cf, m)["radar_only"]
     assert c.stations == (10,) and dict(c.guidance_sigma)[10] == 1e-2
@@ -207,7 +208,8 @@ def test_leave_one_out_equals_rerunning_without_the_station(gnss):
     assert _rel(form.full_covariance(keep), rerun) < TOL
     keep = [i for i, g in enumerate(groups) if g[1] == "range"]
     rerun = sequential.run(linearize.build(replace(case, observables=("range",)), m.nominal())).p_final
-    assert _rel(form.full_covariance(keep), rerun) < TOL
+    n = rerun.shape[0]      # without GNSS fixes the receiver's biases (last) leave the state
+    assert _rel(form.full_covariance(keep)[:n, :n], rerun) < TOL
 
 
 def test_equivalent_observations_with_neglected_sources_against_dense_algebra():
@@ -336,3 +338,46 @@ def test_reference_trajectory_from_a_flights_telemetry(tmp_path, capsys):
                     .replace("t-from-flight", "t-both"), encoding="utf-8")
     with pytest.raises(MissionError, match=r"\[trajectory\]: give one of nominal"):
         load_mission_file(both)
+
+
+# --- GNSS and flights of a mission ----------------------------------------------------------
+def test_gnss_alone_radar_alone_both_equal_reruns(gnss):
+    """gnss-ascent's leave-one-out rows 'GNSS alone', 'radar alone' and 'GNSS and radar'
+    against the filter re-run on cases with only those observations."""
+    m, case, ls = gnss
+    assert {"gnss_position", "gnss_velocity"} <= set(ls.obs_kind)
+    form = information.build(ls, mission_report.tracker_id(m))
+    scen = dict(mission_report.scenarios(m, form))
+    nom = m.nominal()
+    reruns = {
+        "GNSS alone": replace(case, stations=(), observables=("gnss_position", "gnss_velocity")),
+        "radar alone": replace(case, stations=(10,),
+                               observables=("range", "range_rate", "azimuth", "elevation")),
+        "GNSS and radar": replace(case, stations=(10,)),
+    }
+    for name, c in reruns.items():
+        p = sequential.run(linearize.build(c, nom)).p_final
+        n = p.shape[0]      # without GNSS fixes the receiver's biases (last) leave the state
+        assert _rel(form.full_covariance(scen[name])[:n, :n], p) < TOL, name
+    rows = {r["scenario"]: r for r in mission_report.leave_one_out(m, form)}
+    assert rows["GNSS and radar"]["rmsp_end_m"] < rows["radar alone"]["rmsp_end_m"]
+
+
+def test_flight_with_own_station_ids_reconstructs_only_with_its_mission(tmp_path, capsys):
+    """A flight whose stations no bundled mission has: reconstructed with the mission file that
+    defines them; refused, naming the station, by the report's mission and by gnss-ascent."""
+    p = _user_mission(tmp_path)
+    fl = tmp_path / "f.h5"
+    assert cli.main(["simulate", "--mission", str(p), "--seed", "2", "--out", str(fl), "-q"]) == 0
+    from pfep_graph.data import flight
+    f = flight.read_file(fl)
+    assert set(f.station_ids.values()) == {"XYZ-RADAR1", "XYZ-OPT1"} and f.n_fixes > 0
+    assert cli.main(["reconstruct", "--mission", str(p), str(fl), "--out", str(tmp_path / "r"),
+                     "-q"]) == 0
+    out = capsys.readouterr().out
+    assert "converged" in out and "against the truth" in out
+    for other in ([], ["--mission", "gnss-ascent"]):
+        assert cli.main(["reconstruct", *other, str(fl), "--out", str(tmp_path / "r2"), "-q"]) == 2
+        err = capsys.readouterr().err
+        assert "the flight's station 'XYZ-" in err and "is not a tracker of mission" in err, err
+    assert not (tmp_path / "r2").exists()

@@ -484,12 +484,14 @@ def flight_for_mission(flight, mission):
     own.update({g.ident: g.number for g in mission.gnss})
     ids = {n: flight.station_ids[n] for n in flight.stations}
     ids.update({n: r[0] for n, r in flight.receivers.items()})
-    unknown = sorted(i for i in ids.values() if i not in own)
-    if unknown:
-        raise MissionError(f"the flight's station {unknown[0]!r} is not a station of mission "
-                           f"{mission.name!r} (its trackers: {', '.join(own) or 'none'}); define it "
-                           "in the mission file ([[network.station]] with this id) or choose the "
-                           "mission of the flight with --mission")
+    for what, table, pool in (("station", "[[network.station]]", flight.stations),
+                              ("GNSS receiver", "[[network.gnss]]", flight.receivers)):
+        unknown = sorted(ids[n] for n in pool if ids[n] not in own)
+        if unknown:
+            raise MissionError(f"the flight's {what} {unknown[0]!r} is not a tracker of mission "
+                               f"{mission.name!r} (its trackers: {', '.join(own) or 'none'}); define "
+                               f"it in the mission file ({table} with this id) or give the flight's "
+                               "mission with --mission")
     new = {n: own[i] for n, i in ids.items()}
     if all(n == m for n, m in new.items()):
         return flight
