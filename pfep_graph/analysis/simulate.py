@@ -62,7 +62,8 @@ class SimulationOptions:
     outlier_fraction: float = 0.0
     outlier_sigma: float = 30.0          # size of a gross outlier in random sigmas
     dropout_fraction: float = 0.02       # fraction of 10 s blocks lost per station
-    quantum_m_s: float = PIGA_QUANTUM_M_S
+    quantum_m_s: float | None = None     # telemetry pulse weight; None: the mission's (the
+                                         # report's PIGA pulse, 0.05 m/s, for tr-da1569)
     thrust_dispersion: float = THRUST_DISPERSION
     elevation_mask_deg: float = 3.0
     telemetry_rate_hz: float = 10.0      # must divide the 10 Hz grid: 10, 5, 2, 1
@@ -266,6 +267,8 @@ def simulate(opts: SimulationOptions | None = None, nom=None, errors: dict | Non
     from ..model.mission import DEFAULT_MISSION, get_mission
     mission = get_mission(opts.mission)
     own_network = mission.name != DEFAULT_MISSION
+    if opts.quantum_m_s is None:
+        opts = replace(opts, quantum_m_s=mission.telemetry_quantum_m_s)
     nom = nom or (mission.nominal() if own_network else nominal_mod.load())
     rng = np.random.default_rng(opts.seed)
     # the report's mission: the case named (default 'reconstruction'); another: its own case

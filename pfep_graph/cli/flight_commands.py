@@ -42,7 +42,9 @@ def add_simulate(subs):
                     help="one guidance source at FACTOR times its sigma, e.g. 1:10")
     sm.add_argument("--outliers", type=float, default=0.0, help="fraction of gross radar outliers (e.g. 0.01)")
     sm.add_argument("--dropouts", type=float, default=0.02, help="fraction of 10 s blocks lost per radar")
-    sm.add_argument("--quantum", type=float, default=0.05, help="telemetry pulse weight, m/s (0: none)")
+    sm.add_argument("--quantum", type=float, default=None,
+                    help="telemetry pulse weight, m/s (0: none; default: the mission's, 0.05 for "
+                         "tr-da1569)")
     sm.add_argument("--thrust-dispersion", type=float, default=0.005,
                     help="1-sigma relative thrust error per stage (default 0.005)")
 
@@ -51,7 +53,8 @@ def _check_simulate_options(args):
     from ..data.flight import MAX_QUANTUM_M_S
 
     for name, v, lo, hi in (("--outliers", args.outliers, 0, 0.5), ("--dropouts", args.dropouts, 0, 0.9),
-                            ("--quantum", args.quantum, 0, MAX_QUANTUM_M_S), ("--thrust-dispersion", args.thrust_dispersion, 0, 0.2)):
+                            ("--quantum", 0.0 if args.quantum is None else args.quantum, 0, MAX_QUANTUM_M_S),
+                            ("--thrust-dispersion", args.thrust_dispersion, 0, 0.2)):
         if not lo <= v <= hi:
             raise InputError(f"{name} {v}: must lie in [{lo}, {hi}]")
     rate(args.rate, "--rate", "the radar rate")
