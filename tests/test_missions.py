@@ -252,7 +252,7 @@ def test_run_gnss_ascent_writes_the_sections_and_the_mission(tmp_path, capsys):
     out = tmp_path / "run"
     assert cli.main(["run", "--mission", "gnss-ascent", "--out", str(out), "-q"]) == 0
     s = json.loads((out / "summary.json").read_text())
-    for sec in ("trajectory", "budget", "filter", "graph", "mission"):
+    for sec in ("trajectory", "budget", "filter", "graph", "reconstruction", "mission"):
         assert sec in s, sec
     assert s["graph"]["max_rel_sigma_diff_vs_filter"] <= TOL
     assert s["graph"]["max_abs_corr_diff_vs_filter"] <= TOL

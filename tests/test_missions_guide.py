@@ -44,3 +44,8 @@ def test_guide_mission_section_runs(tmp_path, monkeypatch, capsys):
     md = (tmp_path / "my_run" / "mission_information.md").read_text()
     assert "MY-RADAR range_rate" in md and "without MY-THEO" in md
     assert (tmp_path / "my_sweep" / "sweep_my-range_10.csv").is_file()
+    assert (tmp_path / "my_rec" / "report.html").is_file()
+    # what the guide says of the same flight with the report's mission
+    assert cli.main(["reconstruct", "my_flight.h5", "--out", "x", "-q"]) == 2
+    assert "the flight's station 'MY-RADAR' is not a tracker of mission 'tr-da1569'" in \
+        capsys.readouterr().err

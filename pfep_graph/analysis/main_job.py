@@ -184,9 +184,9 @@ def reproduction_section(nom, out_dir, progress: Progress = SILENT) -> dict:
 
 def run_mission(mission, out_dir=None, progress: Progress = SILENT) -> dict:
     """The main job on a mission other than the report's: the sections of the default run
-    for that mission (trajectory, budget, filter, graph, reconstruction where the mission's
-    trackers can be simulated) and the section ``mission``; the report's reproduction
-    belongs to ``tr-da1569`` only. Returns the summary dict."""
+    for that mission (trajectory, budget, filter, graph, reconstruction of a simulated flight of
+    the mission) and the section ``mission``; the report's reproduction belongs to
+    ``tr-da1569`` only. Returns the summary dict."""
     from ..estimation import linearize
     from ..model.cases import get_case
     from . import mission_report
@@ -202,6 +202,7 @@ def run_mission(mission, out_dir=None, progress: Progress = SILENT) -> dict:
     ls = linearize.build(case, nom)
     summary["filter"] = filter_section(nom, out, progress, case_name=case.name, ls=ls)
     summary["graph"] = graph_section(nom, out, progress, case_name=case.name, ls=ls)
+    summary["reconstruction"] = reconstruction_section(nom, out, progress, mission=mission)
     summary["mission"] = mission_report.mission_section(mission, ls, out, progress)
     write_json(out / "summary.json", summary)
     from ..output.html_report import run_report
@@ -311,14 +312,29 @@ def graph_section(nom, out_dir, progress: Progress = SILENT, case_name: str = "n
     }
 
 
-def reconstruction_section(nom, out_dir, progress: Progress = SILENT, seed: int = 1) -> dict:
-    """Section ``reconstruction``: a seeded demo flight simulated and reconstructed."""
+def reconstruction_section(nom, out_dir, progress: Progress = SILENT, seed: int = 1,
+                           mission=None) -> dict:
+    """Section ``reconstruction``: a seeded demo flight simulated and reconstructed (of
+    ``mission``, with its own case and receivers, when given)."""
     from ..data import flight as flight_mod
     from ..estimation import reconstruct
+    from ..model.cases import get_case, receivers_for
     from . import simulate
     from .reconstruction_outputs import reconstruction_outputs
 
     progress.info(f"reconstruction: simulating the demo flight (seed {seed})")
+    if mission is not None:
+        case = get_case(None, mission=mission)
+        fl = simulate.simulate(seed=seed, nom=nom, mission=mission.name)
+        out = Path(out_dir) / "reconstruction"
+        out.mkdir(parents=True, exist_ok=True)
+        flight_mod.write(fl, out / "demo_flight.h5")
+        progress.info("reconstruction: Gauss-Newton on the full-flight graph")
+        rec = reconstruct.reconstruct(fl, case, receivers=receivers_for(case))
+        s = reconstruction_outputs(rec, out)
+        s["files"] = ["reconstruction/" + f for f in s["files"]] + ["reconstruction/demo_flight.h5"]
+        s["seed"] = seed
+        return s
     fl = simulate.simulate(seed=seed, nom=nom)
     out = Path(out_dir) / "reconstruction"
     out.mkdir(parents=True, exist_ok=True)
