@@ -101,7 +101,7 @@ def fix_covariance_ecef(r_ecef_m, sigma_enu) -> np.ndarray:
 def receiver_params(receivers, sigma_factor: float):
     """Tracking parameters (:class:`.parameters.Param`) of the receivers' biases, in
     receiver then code order; ``sigma_factor`` is the case's convention x tracking factor."""
-    from .parameters import Param
+    from .param import Param
 
     out = []
     for rc in receivers:

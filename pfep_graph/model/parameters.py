@@ -8,7 +8,6 @@ density of the dynamics.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -19,40 +18,13 @@ from ..data.report_tables import (
     split_code,
 )
 from ..errors import CaseError
-from .cases import Case
 from .mission import get_mission
+from .param import Param  # noqa: F401  (the parameter type lives in model/param.py)
 
 SIGMA_CONVENTION_FACTOR = {"report": 1.0, "physical": 1.0 / 3.0}
 
 
-@dataclass(frozen=True)
-class Param:
-    """One bias parameter of the state (guidance error source or tracking bias)."""
-
-    id: int                 # program number (guidance) or Appendix A code (tracking)
-    kind: str               # "guidance" or "tracking"
-    name: str
-    sigma: float            # prior standard deviation, SI
-    unit: str
-    neglected: bool
-    station: int | None = None
-    error_type: int | None = None
-    station_id: str | None = None
-
-    @property
-    def key(self):
-        """(station id, kind) of a tracking bias (the Appendix A code is its alias for the
-        report's mission); the program number of a guidance source."""
-        if self.kind == "tracking" and self.station_id is not None:
-            return (self.station_id, ERROR_TYPES[self.error_type])
-        return self.id
-
-    @property
-    def label(self) -> str:
-        return str(self.id)
-
-
-def guidance_prior_sigmas(case: Case):
+def guidance_prior_sigmas(case):
     srcs = {s.program: s for s in load_error_sources()}
     conv = SIGMA_CONVENTION_FACTOR[case.sigma_convention]
     out = []
@@ -64,7 +36,7 @@ def guidance_prior_sigmas(case: Case):
     return out
 
 
-def coefficient_scale(case: Case, g_scale: float) -> np.ndarray:
+def coefficient_scale(case, g_scale: float) -> np.ndarray:
     """Effective multiplier of each guidance source's sensitivity, (d,).
 
     The g-sensitive sources 22-30 carry the inferred scale in the
@@ -75,7 +47,7 @@ def coefficient_scale(case: Case, g_scale: float) -> np.ndarray:
     return np.array([g_scale if srcs[p].g_sensitive else 1.0 for p in case.guidance])
 
 
-def tracking_params(case: Case, stations=None):
+def tracking_params(case, stations=None):
     """Tracking parameters of the case's codes, with the sigmas of the case's mission's
     stations (or of ``stations``, station objects with ``number``, ``label`` and
     ``bias_sigma(error_type)``), a code's own ``tracking_sigma`` replacing its station's."""
@@ -99,12 +71,12 @@ def tracking_params(case: Case, stations=None):
     return out
 
 
-def initial_state_covariance(case: Case) -> np.ndarray:
+def initial_state_covariance(case) -> np.ndarray:
     """P0 of the 6-D state at liftoff (li: position m, velocity m/s), (6, 6)."""
     return np.diag([case.initial_position_sigma_m**2] * 3 + [case.initial_velocity_sigma_m_s**2] * 3)
 
 
-def process_noise_psd(case: Case) -> float:
+def process_noise_psd(case) -> float:
     """PSD of the white acceleration noise on the dynamics (m^2/s^3): the
     telemetry noise, or with no telemetry the unknown thrust."""
     return case.telemetry_psd_m2_s3 if case.telemetry else case.thrust_psd_m2_s3
