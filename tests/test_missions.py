@@ -257,12 +257,17 @@ def test_run_gnss_ascent_writes_the_sections_and_the_mission(tmp_path, capsys):
     assert s["graph"]["max_rel_sigma_diff_vs_filter"] <= TOL
     assert s["graph"]["max_abs_corr_diff_vs_filter"] <= TOL
     mis = s["mission"]
-    assert mis["name"] == "gnss-ascent" and mis["stations"][:2] == ["AND-CBAND", "AND-EOTS"]
-    assert {"range", "range_rate", "azimuth", "elevation"} <= set(mis["observables"])
+    assert mis["name"] == "gnss-ascent"
+    assert mis["stations"] == ["AND-CBAND", "AND-EOTS", "ELN-GNSS"]
+    assert mis["observables"] == ["range", "range_rate", "azimuth", "elevation", "gnss_position",
+                                  "gnss_velocity"]
+    assert s["reconstruction"]["converged"]
     scen = {r["scenario"]: r for r in mis["leave_one_out"]}
     assert scen["all tracking"]["rmsp_end_m"] == pytest.approx(s["filter"]["rmsp_end_m"], rel=TOL)
     assert scen["no tracking"]["rmsp_end_m"] == pytest.approx(s["budget"]["rmsp_end_m"], rel=TOL)
-    assert scen["radar alone"]["rmsp_end_m"] > scen["all tracking"]["rmsp_end_m"]
+    assert scen["radar alone"]["rmsp_end_m"] > scen["GNSS and radar"]["rmsp_end_m"] >= \
+        scen["all tracking"]["rmsp_end_m"]
+    assert scen["GNSS alone"]["rmsp_end_m"] > scen["GNSS and radar"]["rmsp_end_m"]
     for src, by in mis["information_share"].items():
         assert sum(by.values()) == pytest.approx(1.0, abs=1e-9) or sum(by.values()) == 0.0
     assert (out / "mission_information.md").is_file() and (out / "report.html").is_file()
