@@ -8,7 +8,6 @@ density of the dynamics.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -17,44 +16,27 @@ from ..data.report_tables import (
     ERROR_TYPES,
     load_error_sources,
     split_code,
-    station_by_number,
 )
 from ..errors import CaseError
-from .cases import Case
+from .mission import get_mission
+from .param import Param  # noqa: F401  (the parameter type lives in model/param.py)
 
 SIGMA_CONVENTION_FACTOR = {"report": 1.0, "physical": 1.0 / 3.0}
 
 
-@dataclass(frozen=True)
-class Param:
-    """One bias parameter of the state (guidance error source or tracking bias)."""
-
-    id: int                 # program number (guidance) or Appendix A code (tracking)
-    kind: str               # "guidance" or "tracking"
-    name: str
-    sigma: float            # prior standard deviation, SI
-    unit: str
-    neglected: bool
-    station: int | None = None
-    error_type: int | None = None
-
-    @property
-    def label(self) -> str:
-        return str(self.id)
-
-
-def guidance_prior_sigmas(case: Case):
+def guidance_prior_sigmas(case):
     srcs = {s.program: s for s in load_error_sources()}
     conv = SIGMA_CONVENTION_FACTOR[case.sigma_convention]
     out = []
+    own = dict(case.guidance_sigma)
     for p in case.guidance:
         s = srcs[p]
-        sig = s.sigma * conv * case.guidance_sigma_factor
+        sig = own.get(p, s.sigma) * conv * case.guidance_sigma_factor
         out.append(Param(p, "guidance", s.name, sig, s.unit_si, p in case.guidance_neglected))
     return out
 
 
-def coefficient_scale(case: Case, g_scale: float) -> np.ndarray:
+def coefficient_scale(case, g_scale: float) -> np.ndarray:
     """Effective multiplier of each guidance source's sensitivity, (d,).
 
     The g-sensitive sources 22-30 carry the inferred scale in the
@@ -65,33 +47,36 @@ def coefficient_scale(case: Case, g_scale: float) -> np.ndarray:
     return np.array([g_scale if srcs[p].g_sensitive else 1.0 for p in case.guidance])
 
 
-def tracking_params(case: Case, stations=None):
-    """Tracking parameters of the case's codes; ``stations`` (optional, station objects
-    with ``number``, ``label`` and ``bias_sigma(error_type)``) replace the bundled radars
-    of those numbers (a mission's network)."""
+def tracking_params(case, stations=None):
+    """Tracking parameters of the case's codes, with the sigmas of the case's mission's
+    stations (or of ``stations``, station objects with ``number``, ``label`` and
+    ``bias_sigma(error_type)``), a code's own ``tracking_sigma`` replacing its station's."""
     conv = SIGMA_CONVENTION_FACTOR[case.sigma_convention]
-    own = {int(s.number): s for s in (stations or ())}
     out = []
+    by_number = {int(s.number): s for s in (stations or get_mission(case.mission).stations)}
+    own = dict(case.tracking_sigma)
     for code in case.tracking:
         st, et = split_code(code)
-        s = own[st] if st in own else station_by_number(st)
+        s = by_number[st] if st in by_number else get_mission(case.mission).station(st)
         try:
-            sig = s.bias_sigma(et) * conv * case.tracking_sigma_factor
+            base = own.get(code, s.bias_sigma(et))
         except KeyError as exc:
             raise CaseError(f"case {case.name!r}: tracking code {code}: {exc.args[0]}") from None
+        sig = base * conv * case.tracking_sigma_factor
         if sig <= 0.0:
             raise ValueError(f"tracking code {code}: Table 5-2 sigma is zero; leave it out of the case")
         out.append(Param(code, "tracking", f"{s.label} {ERROR_TYPES[et]}", sig,
-                         ERROR_TYPE_UNITS_SI[et], code in case.tracking_neglected, st, et))
+                         ERROR_TYPE_UNITS_SI[et], code in case.tracking_neglected, st, et,
+                         getattr(s, "id", None)))
     return out
 
 
-def initial_state_covariance(case: Case) -> np.ndarray:
+def initial_state_covariance(case) -> np.ndarray:
     """P0 of the 6-D state at liftoff (li: position m, velocity m/s), (6, 6)."""
     return np.diag([case.initial_position_sigma_m**2] * 3 + [case.initial_velocity_sigma_m_s**2] * 3)
 
 
-def process_noise_psd(case: Case) -> float:
+def process_noise_psd(case) -> float:
     """PSD of the white acceleration noise on the dynamics (m^2/s^3): the
     telemetry noise, or with no telemetry the unknown thrust."""
     return case.telemetry_psd_m2_s3 if case.telemetry else case.thrust_psd_m2_s3

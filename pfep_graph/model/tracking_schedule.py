@@ -28,6 +28,19 @@ def station_site(st) -> Site:
     return Site(st.lat_rad, st.lon_rad, st.h_m)
 
 
+def station_kinds(st, kinds) -> tuple:
+    """The observables a station reports: its own ``observables`` (a mission's
+    station) among ``kinds``, else ``kinds``."""
+    own = getattr(st, "observables", None)
+    return tuple(kinds) if own is None else tuple(k for k in kinds if k in own)
+
+
+def station_mask_deg(st, mask_deg: float) -> float:
+    """A station's elevation mask: its own where the mission gives one, else ``mask_deg``."""
+    own = getattr(st, "elevation_mask_deg", None)
+    return mask_deg if own is None else own
+
+
 def random_sigma(st, kind: str) -> float:
     """White-noise sigma (SI) of a radar's observable: the station's own
     ``random_sigma(kind)`` when it has one (a mission's station, which may report
@@ -56,7 +69,7 @@ def visibility_mask(nom, stations, mask_deg: float = ELEVATION_MASK_DEG, samples
     for i, st in enumerate(stations):
         p = (r - geodetic_to_ecef(st.lat_rad, st.lon_rad, st.h_m)) @ enu_R_ecef(st.lat_rad, st.lon_rad).T
         rng, _, el = enu_to_razel(p)
-        out[i] = (el > mask_deg * DEG_RAD) & (rng < st.max_range_m)
+        out[i] = (el > station_mask_deg(st, mask_deg) * DEG_RAD) & (rng < st.max_range_m)
     return out
 
 
@@ -122,6 +135,10 @@ def schedule(nom, stations, rate_hz: float = 1.0, kinds=DEFAULT_KINDS,
     for k in kinds:
         if k not in KINDS:
             raise ValueError(f"unknown observable {k!r}; choose from {', '.join(KINDS)}")
+        if stations and not any(station_kinds(st, (k,)) for st in stations):
+            raise ValueError(f"observable {k!r}: none of the stations "
+                             f"({', '.join(st.label for st in stations)}) reports it; give "
+                             "stations that do (a mission's, with its random sigma) or leave it out")
     ep = epoch_grid(nom, rate_hz) if epochs is None else np.asarray(epochs)
     vis = visibility_mask(nom, stations, mask_deg, samples=ep)
     period = 1.0 / rate_hz
