@@ -43,3 +43,8 @@ class IllPosedError(EstimationError):
 
 class ConvergenceError(EstimationError):
     """An iterative estimation did not converge."""
+
+
+class EditingError(EstimationError):
+    """Data editing removed more than the stated fraction of a station's data or of all
+    data: the fit describes what is left, not the flight."""

@@ -52,6 +52,25 @@ def local_worker_env(n_workers: int) -> dict:
 
 
 @contextlib.contextmanager
+def _workers_ignore_sigint():
+    """Start the local worker processes with SIGINT ignored (a disposition a new
+    process inherits, and Python keeps): Ctrl-C reaches the whole process group,
+    and only the command itself is to answer it (one line, exit 130), then close
+    the cluster; without this every worker and nanny prints its own traceback.
+    The command's own handler is restored as soon as the workers are up."""
+    import signal
+    import threading
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+@contextlib.contextmanager
 def dask_client(scheduler: str | None = None, n_workers: int = 2, dashboard: bool = False):
     """Yield a ``dask.distributed.Client``; close it (and a local cluster) after.
 
@@ -78,10 +97,11 @@ def dask_client(scheduler: str | None = None, n_workers: int = 2, dashboard: boo
             # the scheduler's HTTP server (health, metrics; the dashboard's pages when asked
             # for) always runs in distributed: on loopback, a free port (":0" was every
             # interface; None is port 8787, with a warning when that is taken)
-            cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                                   host=LOOPBACK, silence_logs=40,
-                                   dashboard_address=f"{LOOPBACK}:0",
-                                   scheduler_kwargs={"dashboard": bool(dashboard)})
+            with _workers_ignore_sigint():
+                cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
+                                       host=LOOPBACK, silence_logs=50,   # CRITICAL: no raw worker log line reaches the console
+                                       dashboard_address=f"{LOOPBACK}:0",
+                                       scheduler_kwargs={"dashboard": bool(dashboard)})
         client = Client(cluster)
     try:
         yield client

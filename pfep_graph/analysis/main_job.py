@@ -15,6 +15,7 @@ from ..data.h5io import atomic_write_text
 from ..data.json_writer import write_json
 from ..data.report_tables import load_stations
 from ..model.tracking_schedule import ELEVATION_MASK_DEG, visibility_seconds
+from ..model.parameters import SIGMA_CONVENTION_NOTE
 from ..output.progress import SILENT, Progress
 from ..physics.constants import G0_M_S2
 
@@ -115,6 +116,7 @@ def budget_section(nom, out_dir, progress: Progress = SILENT) -> dict:
                   f"{_fmt(r['up_m'])} / {_fmt(r['dr_m'])} / {_fmt(r['cr_m'])} | {r['note']} |")
     atomic_write_text(out / "table_5_1_budget.md", "\n".join(md) + "\n")
     return {
+        "sigma_convention": SIGMA_CONVENTION_NOTE[case.sigma_convention],
         "rmsp_end_m": float(b.rmsp_m[-1]),
         "rmsv_end_m_s": float(b.rmsv_m_s[-1]),
         "sigma_up_dr_cr_end_m": [float(v) for v in end[:3]],
@@ -159,6 +161,7 @@ def filter_section(nom, out_dir, progress: Progress = SILENT, case_name: str = "
     udc = res.sigma_udc()[-1]
     return {
         "case": case.name,
+        "sigma_convention": SIGMA_CONVENTION_NOTE[case.sigma_convention],
         "rmsp_end_m": float(res.rmsp_m()[-1]),
         "rmsv_end_m_s": float(res.rmsv_m_s()[-1]),
         "sigma_end": {p.label: float(res.sigma[-1, 6 + i]) for i, p in enumerate(ls.params)},
@@ -295,6 +298,7 @@ def graph_section(nom, out_dir, progress: Progress = SILENT, case_name: str = "n
     budget_mid = sol.error_budget(mid)
     return {
         "case": case.name,
+        "sigma_convention": SIGMA_CONVENTION_NOTE[case.sigma_convention],
         "rmsp_end_m": float(hist.rmsp_m()[-1]),
         "rmsv_end_m_s": float(hist.rmsv_m_s()[-1]),
         "sigma_end": {p.label: float(hist.sigma[-1, 6 + i]) for i, p in enumerate(ls.params)},

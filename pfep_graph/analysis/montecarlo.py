@@ -17,13 +17,14 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import numpy as np
 from scipy import stats as sps
 
 from ..data.h5io import atomic_h5, attr_bool, attr_number, open_h5, put, read
+from ..errors import EstimationError, InputError
 from ..output.progress import SILENT
 from .dask_cluster import dask_client
 
@@ -44,6 +45,15 @@ class MonteCarloConfig:
     seed0: int = 1000
     mission: str | None = None          # name or file (default tr-da1569); "reconstruction" means
                                         # the mission's own case for another mission
+    truth_model: str = "matched"         # "matched" or "mismatch" (analysis/mismatch.py)
+    mismatch_json: str = ""              # MismatchConfig.to_json() of a mismatch truth ("" = defaults)
+
+    def mismatch(self):
+        """The :class:`~.mismatch.MismatchConfig` of a mismatch truth, else None."""
+        from .mismatch import MismatchConfig
+        if self.truth_model != "mismatch":
+            return None
+        return MismatchConfig.from_json(self.mismatch_json) if self.mismatch_json else MismatchConfig()
 
 
 def run_one(seed: int, cfg: MonteCarloConfig) -> dict:
@@ -57,12 +67,12 @@ def run_one(seed: int, cfg: MonteCarloConfig) -> dict:
     mission = get_mission(cfg.mission)
     fl = simulate.simulate(seed=seed, case=cfg.truth_case, rate_hz=cfg.rate_hz,
                            malfunction=cfg.malfunction, outlier_fraction=cfg.outlier_fraction,
-                           mission=cfg.mission)
+                           mission=cfg.mission, truth=cfg.truth_model, mismatch=cfg.mismatch())
     own = mission.name != DEFAULT_MISSION
     case = get_case(None if own and cfg.case == "reconstruction" else cfg.case, mission=mission)
     try:
         rec = reconstruct.reconstruct(fl, case, robust=cfg.robust, receivers=receivers_for(case))
-    except Exception as exc:  # noqa: BLE001 - a failed run is recorded, not fatal
+    except EstimationError as exc:    # an estimation failure is a result; anything else stops the run
         return {"seed": seed, "converged": False, "error": f"{exc.__class__.__name__}: {exc}",
                 "seconds": time.perf_counter() - t0}
     tr = truth_comparison(rec)
@@ -74,6 +84,7 @@ def run_one(seed: int, cfg: MonteCarloConfig) -> dict:
             "param_sigma": rec.sigma, "guidance_index": np.array(gi),
             "guidance_cov": rec.p_params[np.ix_(gi, gi)],
             "nees_state": tr["nees_state_end"], "nees_guidance": tr["nees_guidance"],
+            "nees_trajectory": tr["nees_trajectory_mean"],
             "flagged": np.array(rec.flagged_sources(), dtype=int),
             "edited": len(rec.edited), "chi2_per_dof": rec.chi2 / max(rec.dof, 1)}
 
@@ -93,6 +104,7 @@ def _write(path, cfg: MonteCarloConfig, runs: dict) -> None:
             g.attrs["iterations"] = r["iterations"]
             g.attrs["nees_state"] = r["nees_state"]
             g.attrs["nees_guidance"] = r["nees_guidance"]
+            g.attrs["nees_trajectory"] = r["nees_trajectory"]
             g.attrs["edited"] = r["edited"]
             g.attrs["chi2_per_dof"] = r["chi2_per_dof"]
             put(g, "state_error_end", r["state_error_end"], "m, m/s")
@@ -105,6 +117,23 @@ def _write(path, cfg: MonteCarloConfig, runs: dict) -> None:
             put(g, "flagged", r["flagged"], "-")
 
 
+def _read_config(f, path) -> MonteCarloConfig:
+    """The configuration a results file was written with (attribute ``config_json``)."""
+    if "config_json" not in f.attrs:
+        raise InputError(f"{path}: file attribute 'config_json' is missing, so the Monte Carlo "
+                         "configuration of these runs is unknown; use another --out (docs/schemas.md, "
+                         "'montecarlo')")
+    try:
+        raw = json.loads(f.attrs["config_json"])
+        known = {fl.name for fl in fields(MonteCarloConfig)}
+        if not isinstance(raw, dict) or set(raw) - known:
+            raise ValueError(f"keys {sorted(set(raw) - known) if isinstance(raw, dict) else raw!r}")
+        return MonteCarloConfig(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in raw.items()})
+    except (ValueError, TypeError) as exc:
+        raise InputError(f"{path}: file attribute 'config_json' is not a Monte Carlo configuration "
+                         f"({exc}); use another --out (docs/schemas.md, 'montecarlo')") from None
+
+
 def read_runs(path) -> tuple[MonteCarloConfig | None, dict]:
     """Runs already in a results file (for resuming and for statistics)."""
     path = Path(path)
@@ -112,8 +141,7 @@ def read_runs(path) -> tuple[MonteCarloConfig | None, dict]:
         return None, {}
     runs = {}
     with open_h5(path, SCHEMA, 1, SCHEMA_VERSION) as f:
-        cfg = MonteCarloConfig(**{k: (tuple(v) if isinstance(v, list) else v)
-                                  for k, v in json.loads(f.attrs["config_json"]).items()})
+        cfg = _read_config(f, path)
         for name, g in f.items():
             where = f"{path}:/{name}"
             seed = attr_number(g, "seed", where, integer=True)
@@ -124,6 +152,8 @@ def read_runs(path) -> tuple[MonteCarloConfig | None, dict]:
                     r[k] = attr_number(g, k, where, integer=True)
                 for k in ("nees_state", "nees_guidance", "chi2_per_dof"):
                     r[k] = attr_number(g, k, where)
+                r["nees_trajectory"] = (attr_number(g, "nees_trajectory", where)
+                                        if "nees_trajectory" in g.attrs else float("nan"))
                 for k in ("state_error_end", "p_end", "param_id", "param_error", "param_sigma",
                           "guidance_index", "guidance_cov", "flagged"):
                     r[k] = read(g, k, None, path=str(path), dtype=int if k in (
@@ -144,7 +174,6 @@ def run(n_runs: int, out_path, cfg: MonteCarloConfig = MonteCarloConfig(), sched
     out_path = Path(out_path)
     old_cfg, runs = read_runs(out_path)
     if old_cfg is not None and old_cfg != cfg:
-        from ..errors import InputError
         raise InputError(f"{out_path} holds a Monte Carlo with another configuration ({asdict(old_cfg)}); "
                          "use another --out or the same options")
     seeds = [cfg.seed0 + i for i in range(n_runs)]
@@ -158,13 +187,17 @@ def run(n_runs: int, out_path, cfg: MonteCarloConfig = MonteCarloConfig(), sched
             progress.info(f"Dask dashboard: {client.dashboard_link}")
         futures = client.map(run_one, todo, cfg=cfg, pure=False)
         last = time.perf_counter()
-        for fut in progress.bar(as_completed(futures), total=len(futures), label="Monte Carlo"):
-            r = fut.result()
-            runs[r["seed"]] = r
-            if time.perf_counter() - last > save_every_s:
+        try:
+            for fut in progress.bar(as_completed(futures), total=len(futures), label="Monte Carlo"):
+                r = fut.result()      # an error that is not an estimation failure stops the run here
+                runs[r["seed"]] = r
+                if time.perf_counter() - last > save_every_s:
+                    _write(out_path, cfg, runs)
+                    last = time.perf_counter()
+        finally:                      # the finished runs are kept (a rerun resumes)
+            client.cancel(futures)
+            if runs:
                 _write(out_path, cfg, runs)
-                last = time.perf_counter()
-        _write(out_path, cfg, runs)
     return {s: runs[s] for s in seeds}
 
 
@@ -172,7 +205,7 @@ def statistics(runs: dict, top=TOP12, malfunction_source: int | None = None) -> 
     """NEES against chi-square bounds, error / sigma per source, flags."""
     ok = [r for r in runs.values() if r["converged"]]
     n = len(ok)
-    out = {"runs": len(runs), "converged": n}
+    out = {"runs": len(runs), "converged": n, "excluded": _excluded(runs)}
     if n == 0:
         return out
     ns = np.array([r["nees_state"] for r in ok])
@@ -181,6 +214,15 @@ def statistics(runs: dict, top=TOP12, malfunction_source: int | None = None) -> 
     out["nees_state_mean"] = float(ns.mean())
     out["nees_state_interval"] = [float(sps.chi2.ppf(0.025, 6 * n) / n), float(sps.chi2.ppf(0.975, 6 * n) / n)]
     out["nees_state_inside"] = bool(out["nees_state_interval"][0] <= ns.mean() <= out["nees_state_interval"][1])
+    nt = np.array([r.get("nees_trajectory", np.nan) for r in ok])
+    if np.all(np.isfinite(nt)):
+        # each flight's NEES averaged over its epochs (liftoff excluded: known state); epochs
+        # are correlated, so the variance of that mean is at most one epoch's, and the band
+        # of chi^2(6 N) / N is conservative (never narrower than the true one)
+        out["nees_trajectory_mean"] = float(nt.mean())
+        out["nees_trajectory_interval"] = out["nees_state_interval"]
+        out["nees_trajectory_inside"] = bool(out["nees_state_interval"][0] <= nt.mean()
+                                             <= out["nees_state_interval"][1])
     out["nees_guidance_mean"] = float(ng.mean())
     out["nees_guidance_dim"] = int(d_g)
     out["nees_guidance_interval"] = [float(sps.chi2.ppf(0.025, d_g * n) / n),
@@ -206,6 +248,19 @@ def statistics(runs: dict, top=TOP12, malfunction_source: int | None = None) -> 
     out["seconds_mean"] = float(np.mean([r["seconds"] for r in ok]))
     out["iterations_mean"] = float(np.mean([r["iterations"] for r in ok]))
     return out
+
+
+def _excluded(runs: dict) -> dict:
+    """How many runs the statistics leave out, and why (estimation failures only:
+    any other error stops the Monte Carlo)."""
+    bad = [r for r in runs.values() if not r["converged"]]
+    why = {}
+    for r in bad:
+        cls = str(r.get("error", "not converged")).split(":", 1)[0]
+        why[cls] = why.get(cls, 0) + 1
+    return {"count": len(bad), "seeds": sorted(int(r["seed"]) for r in bad), "reasons": why,
+            "rule": "runs whose reconstruction failed (an estimation error: no convergence, an "
+                    "ill-posed system) are left out of every statistic below"}
 
 
 def figures(runs: dict, out_dir, top=TOP12):

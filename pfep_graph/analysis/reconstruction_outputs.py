@@ -15,8 +15,8 @@ import numpy as np
 from ..data import ccsds
 from ..data.h5io import atomic_h5, atomic_write_text, put, put_strings
 from ..data.json_writer import write_json
-from ..errors import InputError
 from ..estimation.reconstruct import residual_statistics
+from ..model.parameters import SIGMA_CONVENTION_NOTE
 from ..output.html_report import reconstruction_report
 from ..physics.constants import AS512_LIFTOFF_UTC
 from ..physics.frames import OMEGA_EI_RAD_S
@@ -45,6 +45,8 @@ def truth_comparison(rec) -> dict | None:
     err = rec.x_li - xt
     p_end = rec.p_x[-1]
     nees = float(err[-1] @ np.linalg.solve(p_end, err[-1]))
+    # every epoch's NEES but liftoff's (the state at liftoff is known: P = 0)
+    nees_k = np.einsum("ki,ki->k", err[1:], np.linalg.solve(rec.p_x[1:], err[1:, :, None])[..., 0])
     true_par = {int(p): v for p, v in zip(tr["guidance_program"], tr["guidance_error"])}
     true_par.update({int(c): v for c, v in zip(tr["tracking_code"], tr["tracking_bias"])})
     t_vec = np.array([true_par.get(p.id, 0.0) for p in rec.params])
@@ -54,7 +56,8 @@ def truth_comparison(rec) -> dict | None:
     nees_g = float(e_par[gi] @ np.linalg.solve(pg, e_par[gi]))
     return {"position_error_end_m": float(np.linalg.norm(err[-1, :3])),
             "velocity_error_end_m_s": float(np.linalg.norm(err[-1, 3:])),
-            "nees_state_end": nees, "nees_guidance": nees_g,
+            "nees_state_end": nees, "nees_guidance": nees_g, "nees_state": nees_k,
+            "nees_trajectory_mean": float(nees_k.mean()),
             "state_error": err, "param_error": e_par, "param_truth": t_vec}
 
 
@@ -62,6 +65,7 @@ def _write_reconstruction_h5(rec, path, r_e, v_e) -> None:
     """The reconstruction file (schema ``reconstruction`` v1, docs/schemas.md)."""
     with atomic_h5(path, "reconstruction", 1) as f:
         f.attrs["case"] = rec.case.name
+        f.attrs["sigma_convention"] = SIGMA_CONVENTION_NOTE[rec.case.sigma_convention]
         f.attrs["iterations"] = rec.iterations
         f.attrs["converged"] = rec.converged
         f.attrs["chi2"] = rec.chi2
@@ -180,7 +184,10 @@ def model_listing(rec) -> list:
 
 
 def _summary(rec, truth, figs) -> dict:
-    summary = {"case": rec.case.name, "iterations": rec.iterations, "converged": rec.converged,
+    summary = {"case": rec.case.name, "sigma_convention": rec.case.sigma_convention,
+               "sigma_convention_note": SIGMA_CONVENTION_NOTE[rec.case.sigma_convention]
+               + "; the radar sigmas are the flight file's",
+               "iterations": rec.iterations, "converged": rec.converged,
                "chi2": rec.chi2, "dof": rec.dof, "chi2_per_dof": rec.chi2 / max(rec.dof, 1),
                "chi2_measurements": rec.chi2_measurements, "chi2_prior": rec.chi2_prior,
                "model": model_line(rec), "tracking_model": rec.case.tracking_model,
@@ -193,7 +200,7 @@ def _summary(rec, truth, figs) -> dict:
                "rmsp_end_m": float(np.sqrt(np.trace(rec.p_x[-1][:3, :3]))),
                "rmsv_end_m_s": float(np.sqrt(np.trace(rec.p_x[-1][3:, 3:]))),
                "seconds": rec.timings.get("total_s"),
-               "files": ["reconstruction.h5", "residual_statistics.csv", "estimates.md", "trajectory.oem"]
+               "files": ["reconstruction.h5", "residual_statistics.csv", "estimates.md"]
                + [p.name for p in figs]}
     if truth:
         for k in ("position_error_end_m", "velocity_error_end_m_s", "nees_state_end", "nees_guidance"):
@@ -201,15 +208,31 @@ def _summary(rec, truth, figs) -> dict:
     return summary
 
 
-def reconstruction_outputs(rec, out_dir, epoch0_utc: str | None = None) -> dict:
+def _write_oem(rec, path, epoch0, r_e, v_e, cov_e, object_name, object_id) -> list:
+    """trajectory.oem, naming the object from the options or the flight file
+    (never invented: UNKNOWN, with a warning, when neither gives it); the warnings."""
+    warn = []
+    name = object_name or rec.flight.attrs.get("object_name")
+    oid = object_id or rec.flight.attrs.get("object_id")
+    if not (name and oid):
+        warn.append("trajectory.oem names the object UNKNOWN (OBJECT_NAME and/or OBJECT_ID): give "
+                    "--object-name / --object-id, or the flight file attributes object_name / object_id")
+    ccsds.write_oem(path, rec.t_s, r_e, v_e, cov_e, epoch0_utc=epoch0,
+                    object_name=name or "UNKNOWN", object_id=oid or "UNKNOWN", ref_frame="ITRF",
+                    comments=["pfep-graph best-estimate trajectory with smoothed covariance",
+                              f"case {rec.case.name}; ECEF (WGS-84) labelled ITRF",
+                              "covariance: " + SIGMA_CONVENTION_NOTE[rec.case.sigma_convention]])
+    return warn
+
+
+def reconstruction_outputs(rec, out_dir, epoch0_utc: str | None = None, object_name: str | None = None,
+                           object_id: str | None = None) -> dict:
     """Write a reconstruction's results: HDF5, tables, figures, OEM; return
-    the summary numbers."""
+    the summary numbers. Without a UTC of liftoff (``epoch0_utc`` or the flight's
+    attribute) the OEM is skipped and the summary's warnings say how to get it."""
     from ..output import figures  # matplotlib, only where figures are drawn
 
     epoch0 = epoch0_utc or rec.flight.attrs.get("epoch0_utc")
-    if not epoch0:           # checked before anything is written
-        raise InputError("the flight file has no epoch0_utc attribute and no --epoch0 was given: the "
-                         f"OEM needs the UTC of liftoff (e.g. --epoch0 {AS512_LIFTOFF_UTC})")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     truth = truth_comparison(rec)
@@ -220,11 +243,15 @@ def reconstruction_outputs(rec, out_dir, epoch0_utc: str | None = None) -> dict:
     _write_residual_statistics(stats, out / "residual_statistics.csv")
     atomic_write_text(out / "estimates.md", _estimates_markdown(rec, screen, truth))
     figs = figures.reconstruction_figures(rec, truth, out)
-    ccsds.write_oem(out / "trajectory.oem", rec.t_s, r_e, v_e, cov_e, epoch0_utc=epoch0,
-                    object_name="PFEP-GRAPH VEHICLE", object_id="1972-096A", ref_frame="ITRF",
-                    comments=["pfep-graph best-estimate trajectory with smoothed covariance",
-                              f"case {rec.case.name}; ECEF (WGS-84) labelled ITRF"])
     summary = _summary(rec, truth, figs)
+    if epoch0:
+        summary["warnings"] += _write_oem(rec, out / "trajectory.oem", epoch0, r_e, v_e, cov_e,
+                                          object_name, object_id)
+        summary["files"].append("trajectory.oem")
+    else:
+        summary["warnings"].append("no trajectory.oem: the flight file has no epoch0_utc (UTC of liftoff) "
+                                   f"and no --epoch0 was given; rerun with e.g. --epoch0 {AS512_LIFTOFF_UTC} "
+                                   "or set the flight attribute epoch0_utc (docs/schemas.md, 'flight')")
     reconstruction_report(rec, summary, stats, screen, out)
     summary["files"].append("report.html")
     write_json(out / "reconstruction.json", summary)

@@ -36,7 +36,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..data.flight import Flight, GnssFixes
+from ..data.flight import Flight, GnssFixes, telemetry_beyond_limit
 from ..data.report_tables import load_stations, split_code
 from ..model.cases import Case, get_case
 from ..model.parameters import SIGMA_CONVENTION_FACTOR, guidance_prior_sigmas, tracking_params
@@ -45,6 +45,8 @@ from ..model.tracking_schedule import DEFAULT_KINDS, epoch_grid, random_sigma
 from ..physics.constants import AS512_LIFTOFF_UTC
 from ..physics.dynamics import Telemetry, integrate_telemetry, stage_corrections
 from ..physics.observables import KINDS, Site, observe, observe_fix
+from . import mismatch as mm
+from .mismatch import MismatchConfig
 
 PIGA_QUANTUM_M_S = 0.05            # velocity pulse weight [A] (docs/references.md, platform facts)
 THRUST_DISPERSION = 0.005          # 1-sigma relative thrust error per propulsion phase [A]
@@ -69,6 +71,8 @@ class SimulationOptions:
     telemetry_rate_hz: float = 10.0      # must divide the 10 Hz grid: 10, 5, 2, 1
     mission: str | None = None           # the mission (name or file; default tr-da1569): its
                                          # reference trajectory, stations and receivers
+    truth: str = "matched"               # "matched" or "mismatch" (analysis/mismatch.py)
+    mismatch: MismatchConfig | None = None   # settings of the mismatch truth (default: MismatchConfig())
 
 
 def _draw_truth(case: Case, rng, malfunction, stations=None):
@@ -111,7 +115,13 @@ def _platform_telemetry(nom, tel_true, programs, e, opts: SimulationOptions):
     h = tel_true.h_s[:, None]
     dv_err = h * (corr[0.0] + 4.0 * corr[0.5] + corr[1.0]) / 6.0 if corr is not None else 0.0
     dv_tel = tel_true.dv_pi_m_s + dv_err
-    # the platform's accumulated sensed velocity, sampled at the telemetry rate
+    return _sample_telemetry(nom, dv_tel, opts)
+
+
+def _sample_telemetry(nom, dv_tel, opts: SimulationOptions):
+    """The platform's accumulated sensed velocity (increments ``dv_tel`` on the
+    10 Hz grid), sampled at the telemetry rate and quantised: (sample indices on
+    the 10 Hz grid, increments (N_tel, 3))."""
     v_acc = np.vstack([np.zeros(3), np.cumsum(dv_tel, axis=0)])
     try:
         tel_idx = epoch_grid(nom, opts.telemetry_rate_hz)      # every 1/rate s, and the end
@@ -141,9 +151,12 @@ def _true_tracking_errors(t, w, stations):
 
 
 def _radar_rows(nom, case: Case, opts: SimulationOptions, rng, stations, x_true, tel_idx, loc_true,
-                bias_true):
+                bias_true, timing=None):
     """Every station's visible measurements with noise and dropouts: lists of
-    per-(station, observable) arrays (t, station, kind, value, sigma)."""
+    per-(station, observable) arrays (t, station, kind, value, sigma).
+
+    ``timing`` (mismatch truth): (state_at, clock by station, jitter sigma): each
+    measurement tagged t is taken at t + clock + jitter, from the true state then."""
     ts = nom.telemetry.t_s
     conv = SIGMA_CONVENTION_FACTOR[case.sigma_convention]
     period = 1.0 / opts.rate_hz
@@ -172,7 +185,12 @@ def _radar_rows(nom, case: Case, opts: SimulationOptions, rng, stations, x_true,
             et = KINDS[kind][0]
             clock = bias_true.get((num, 10))
             acc = _true_accel(ts, x_true, kk) if KINDS[kind][2] and clock is not None else None
-            y = observe(kind, ts[kk], x_true[kk], site, nom.frame, loc_err_m=loc_true[num],
+            t_true, x_at = ts[kk], x_true[kk]
+            if timing is not None:          # exact: the true state at the true time
+                state_at, clock_m, jitter = timing
+                t_true = ts[kk] + clock_m[num] + jitter * rng.standard_normal(kk.size)
+                x_at = state_at(t_true)
+            y = observe(kind, t_true, x_at, site, nom.frame, loc_err_m=loc_true[num],
                         bias=bias_true.get((num, et), 0.0), clock_s=clock, accel_li_m_s2=acc,
                         jacobians=False).y
             sig = random_sigma(st, kind) * conv * case.tracking_sigma_factor * case.random_sigma_factor
@@ -251,6 +269,33 @@ def _add_outliers(rng, opts: SimulationOptions, rt, rk, rv, rsig) -> None:
         rv[idx[az]] = np.mod(rv[idx[az]], 2.0 * np.pi)
 
 
+def _mismatch_truth(nom, case: Case, opts: SimulationOptions, rng, g, e, stations):
+    """The mismatch truth (analysis/mismatch.py): continuous trajectory,
+    telemetry with the left-out sources, every station's channel biases,
+    locations and clock. Returns (x_true on the 10 Hz grid, tel_idx, dv_tel,
+    loc, bias, timing, truth record)."""
+    cfg = mm.check_config(opts.mismatch or MismatchConfig())
+    ct = mm.continuous_truth(nom, rng, cfg)
+    left, e_left = mm.left_out_draw(case, cfg, rng)
+    programs = tuple(p.id for p in g) + left
+    e_all = np.concatenate([e, e_left])
+    tel_idx, dv_tel = _sample_telemetry(nom, mm.sensed_increments(ct, programs, e_all), opts)
+    kinds = {n: _station_observables(st) for n, st in stations.items()}
+    loc, bias, clock, codes, vals = mm.station_truth(case, stations, cfg, rng, kinds)
+    x_true = ct.x_li[::ct.n_sub]
+    record = {"guidance_program": np.array(programs), "guidance_error": e_all, "tracking_code": codes,
+              "tracking_bias": vals, "thrust_dispersion": ct.disp[:, 0], "thrust_drift": ct.disp[:, 1]}
+    return x_true, tel_idx, dv_tel, loc, bias, (ct.state_at, clock, cfg.jitter_sigma_s), record
+
+
+def _check_truth_option(opts: SimulationOptions) -> None:
+    if opts.truth not in ("matched", "mismatch"):
+        raise ValueError(f"truth = {opts.truth!r}: use 'matched' (the case's own model) or 'mismatch' "
+                         "(a richer truth, docs/guide.md)")
+    if opts.mismatch is not None and opts.truth != "mismatch":
+        raise ValueError("mismatch settings given with truth = 'matched': use truth = 'mismatch'")
+
+
 def simulate(opts: SimulationOptions | None = None, nom=None, errors: dict | None = None,
              stations=None, receivers=(), **kw) -> Flight:
     """Simulate one flight (keywords override ``opts`` fields).
@@ -259,10 +304,13 @@ def simulate(opts: SimulationOptions | None = None, nom=None, errors: dict | Non
     code; the others are drawn. ``stations`` (optional) replace the case's
     bundled radars (a mission's station objects, with ``number``, ``ident``,
     ``name``, position, ``max_range_m``, ``observables``, ``random_sigma(kind)``
-    and ``bias_sigma(error type)``); ``receivers`` add GNSS fixes.
+    and ``bias_sigma(error type)``); ``receivers`` add GNSS fixes. ``truth =
+    "mismatch"`` draws the truth from the richer model of :mod:`.mismatch`
+    (``errors`` then sets guidance values only).
     """
     from ..data import nominal as nominal_mod
     opts = replace(opts or SimulationOptions(), **kw)
+    _check_truth_option(opts)
     from ..model.cases import receivers_for, stations_for
     from ..model.mission import DEFAULT_MISSION, get_mission
     mission = get_mission(opts.mission)
@@ -288,18 +336,30 @@ def simulate(opts: SimulationOptions | None = None, nom=None, errors: dict | Non
                 w[i] = errors[p.id]
     programs = tuple(p.id for p in g)
     ts = nom.telemetry.t_s
-    tel_true, x_true, disp = _true_flight(nom, rng, opts.thrust_dispersion)
-    tel_idx, dv_tel = _platform_telemetry(nom, tel_true, programs, e, opts)
-    # radar
     stations = ({s.number: s for s in load_stations() if s.number in case.stations} if stations is None
                 else {int(s.number): s for s in stations})
-    loc_true, bias_true = _true_tracking_errors(t, w, stations)
+    timing = record = None
+    if opts.truth == "mismatch":
+        x_true, tel_idx, dv_tel, loc_true, bias_true, timing, record = _mismatch_truth(
+            nom, case, opts, rng, g, e, stations)
+    else:
+        tel_true, x_true, disp = _true_flight(nom, rng, opts.thrust_dispersion)
+        tel_idx, dv_tel = _platform_telemetry(nom, tel_true, programs, e, opts)
+        loc_true, bias_true = _true_tracking_errors(t, w, stations)
+    # radar
     rows_t, rows_s, rows_k, rows_v, rows_sig = _radar_rows(nom, case, opts, rng, stations, x_true,
-                                                           tel_idx, loc_true, bias_true)
+                                                           tel_idx, loc_true, bias_true, timing)
     if not rows_t:
         raise ValueError(f"case {case.name!r} has no radar visible above the {opts.elevation_mask_deg:g} "
                          f"deg mask (stations {list(case.stations)}, observables "
                          f"{list(case.observables)}): choose a --case with tracking")
+    bad = telemetry_beyond_limit(ts[tel_idx], dv_tel)
+    if bad is not None:
+        cause = (f"the malfunction {opts.malfunction[0]} x {opts.malfunction[1]:g} sigma"
+                 if opts.malfunction is not None else "the drawn errors")
+        raise ValueError(f"the simulated telemetry would imply {bad[1]:.4g} m/s^2 (> 20 g) at "
+                         f"t = {ts[tel_idx][bad[0]]:g} s, which reconstruct refuses as a unit error: "
+                         f"{cause} is beyond any platform; give a smaller factor")
     rt = np.concatenate(rows_t)
     rs = np.concatenate(rows_s)
     rk = np.concatenate(rows_k)
@@ -312,11 +372,19 @@ def simulate(opts: SimulationOptions | None = None, nom=None, errors: dict | Non
     gnss, g_codes, g_bias = _gnss_fixes(nom, receivers, rng, x_true, tel_idx,
                                         trk_f * case.random_sigma_factor, trk_f)
     here = np.array([split_code(p.id)[0] in stations for p in t], dtype=bool)
-    truth = {"x_li": x_true[tel_idx], "guidance_program": np.array(programs), "guidance_error": e,
-             "tracking_code": np.array([p.id for p, h in zip(t, here) if h] + list(g_codes), dtype=np.int64),
-             "tracking_bias": np.concatenate([w[here], g_bias]), "thrust_dispersion": disp}
-    attrs = {"description": f"pfep-graph simulated flight, seed {opts.seed}, case {case.name}",
-             "seed": int(opts.seed), "epoch0_utc": AS512_LIFTOFF_UTC}
+    if record is None:
+        truth = {"x_li": x_true[tel_idx], "guidance_program": np.array(programs), "guidance_error": e,
+                 "tracking_code": np.array([p.id for p, h in zip(t, here) if h] + list(g_codes),
+                                           dtype=np.int64),
+                 "tracking_bias": np.concatenate([w[here], g_bias]), "thrust_dispersion": disp}
+    else:
+        truth = {"x_li": x_true[tel_idx], **record}
+        truth["tracking_code"] = np.concatenate([record["tracking_code"], np.asarray(g_codes, dtype=int)])
+        truth["tracking_bias"] = np.concatenate([record["tracking_bias"], np.asarray(g_bias, dtype=float)])
+    attrs = {"description": f"pfep-graph simulated flight, seed {opts.seed}, case {case.name}"
+                            + (", mismatch truth" if opts.truth == "mismatch" else ""),
+             "seed": int(opts.seed), "epoch0_utc": AS512_LIFTOFF_UTC, "truth_model": opts.truth,
+             "object_name": "PFEP-GRAPH SIMULATED FLIGHT", "object_id": f"SIMULATION-SEED-{opts.seed}"}
     if opts.malfunction is not None:
         attrs["malfunction"] = f"{opts.malfunction[0]} x {opts.malfunction[1]}"
     return Flight(frame=nom.frame, telemetry=Telemetry(ts[tel_idx], dv_tel), radar_t_s=rt[order],

@@ -23,7 +23,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..data import ccsds
-from ..data.flight import Flight
+from ..data.flight import Flight, duplicate_message, duplicate_radar
 from ..data.report_tables import REPORT_STATION_IDS, load_stations, station_by_number
 from ..errors import InputError
 from ..model.cases import get_case
@@ -169,7 +169,18 @@ def flight_with_tdm(flight: Flight, tdm_path, epoch0_utc: str, station_names: di
             stations[n] = (st.lat_rad, st.lon_rad, st.h_m)
     rt, rs, rk, rv, rsig = t[k], data.station_number.astype(int), np.array([str(x) for x in data.kind]), \
         np.asarray(data.value, dtype=float), sig
+    dup = duplicate_radar(rt, rs, rk)
+    if dup is not None:
+        raise InputError(f"{tdm_path}: " + duplicate_message(rt, rs, rk, dup, "the TDM repeats a record "
+                         "(a repeated segment?): remove the repetition"))
     if append:
+        dup = duplicate_radar(np.concatenate([flight.radar_t_s, rt]), np.concatenate([flight.radar_station, rs]),
+                              np.concatenate([flight.radar_kind, rk]))
+        if dup is not None:
+            i = max(dup[1] - flight.n_obs, 0)
+            raise InputError(f"{tdm_path}: record at t = {rt[i]:.6g} s (station {rs[i]} {rk[i]}) is already "
+                             "in the flight, and --append would count it twice (was this TDM imported "
+                             "already?); import without --append to replace the radar data")
         rt = np.concatenate([flight.radar_t_s, rt])
         rs = np.concatenate([flight.radar_station, rs])
         rk = np.concatenate([flight.radar_kind, rk])

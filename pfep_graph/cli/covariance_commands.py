@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..model.parameters import sigma_tag
 from .common import EXIT_OK, add_case_options, add_mission, case_system, out_file, out_folder, sub
 
 
@@ -29,7 +30,8 @@ def cmd_budget(args, progress):
     args.out.mkdir(parents=True, exist_ok=True)
     sec = budget_section(nom, args.out, progress)
     write_json(args.out / "budget.json", sec)
-    print(f"RMSP {sec['rmsp_end_m']:.1f} m, RMSV {sec['rmsv_end_m_s']:.3f} m/s at the end; "
+    print(f"RMSP {sec['rmsp_end_m']:.1f} m, RMSV {sec['rmsv_end_m_s']:.3f} m/s at the end "
+          f"({sigma_tag('report')}); "
           f"largest sources {sec['rank'][:5]}; table in {args.out / 'table_5_1_budget.md'}")
     return EXIT_OK
 
@@ -79,7 +81,8 @@ def cmd_filter(args, progress):
         sys.stdout.write(text)
     else:
         print(f"case {case.name} ({args.estimator}): RMSP {res.rmsp_m()[-1]:.2f} m, RMSV {res.rmsv_m_s()[-1]:.4f} m/s at "
-              f"{ls.t_epoch[-1]:.3f} s ({ls.obs_t.size} observations); --print for the printout")
+              f"{ls.t_epoch[-1]:.3f} s ({sigma_tag(case.sigma_convention)}; {ls.obs_t.size} observations); "
+              "--print for the printout")
     return EXIT_OK
 
 

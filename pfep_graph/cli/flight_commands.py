@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..model.parameters import sigma_tag
 from .common import (
     EXIT_ESTIMATION,
     EXIT_OK,
@@ -46,7 +47,31 @@ def add_simulate(subs):
                     help="telemetry pulse weight, m/s (0: none; default: the mission's, 0.05 for "
                          "tr-da1569)")
     sm.add_argument("--thrust-dispersion", type=float, default=0.005,
-                    help="1-sigma relative thrust error per stage (default 0.005)")
+                    help="1-sigma relative thrust error per stage of the matched truth (default 0.005; "
+                         "a mismatch truth takes its own from --truth-config)")
+    _add_truth_options(sm)
+
+
+def _add_truth_options(p):
+    p.add_argument("--truth", choices=("matched", "mismatch"), default="matched",
+                   help="truth model: 'matched' draws exactly what the truth case models (default); "
+                        "'mismatch' a richer truth: a bias on every channel of every station, station "
+                        "locations and clocks, time-tag jitter, continuously varying acceleration, thrust "
+                        "drift and guidance sources the case leaves out (docs/guide.md)")
+    p.add_argument("--truth-config", type=Path, default=None, metavar="FILE.toml",
+                   help="settings of the mismatch truth, a [mismatch] table (docs/schemas.md; "
+                        "default: the documented defaults); needs --truth mismatch")
+
+
+def _mismatch_config(args):
+    """The MismatchConfig of --truth / --truth-config (None for a matched truth)."""
+    from ..analysis.mismatch import MismatchConfig, read_config
+    if args.truth_config is not None and args.truth != "mismatch":
+        raise InputError(f"--truth-config {args.truth_config}: settings of a mismatch truth; add "
+                         "--truth mismatch")
+    if args.truth != "mismatch":
+        return None
+    return read_config(args.truth_config) if args.truth_config is not None else MismatchConfig()
 
 
 def _check_simulate_options(args):
@@ -73,12 +98,14 @@ def cmd_simulate(args, progress):
     mal = malfunction(args.malfunction)
     check_malfunction_source(args.malfunction, mal, args.case)
     _check_simulate_options(args)
+    mis = _mismatch_config(args)
     out_file(args.out)
     try:
         fl = simulate.simulate(seed=args.seed, case=args.case, rate_hz=args.rate, malfunction=mal,
                                outlier_fraction=args.outliers, dropout_fraction=args.dropouts,
                                quantum_m_s=args.quantum, thrust_dispersion=args.thrust_dispersion,
-                               telemetry_rate_hz=args.telemetry_rate, mission=args.mission)
+                               telemetry_rate_hz=args.telemetry_rate, mission=args.mission, truth=args.truth,
+                               mismatch=mis)
     except ValueError as exc:
         raise InputError(str(exc)) from None
     flight.write(fl, args.out)
@@ -98,7 +125,14 @@ def add_reconstruct(subs):
     rc.add_argument("--robust", choices=("huber",), default=None, help="Huber re-weighting of radar residuals")
     rc.add_argument("--edit-sigma", type=float, default=5.0,
                     help="edit (and report) residuals beyond this many sigmas (default 5; 0 = no editing)")
-    rc.add_argument("--epoch0", default=None, help="UTC of liftoff for the OEM (default: the flight's)")
+    rc.add_argument("--epoch0", default=None,
+                    help="UTC of liftoff for the OEM (default: the flight's epoch0_utc; without either "
+                         "the OEM is skipped, with a warning)")
+    rc.add_argument("--object-name", default=None,
+                    help="OBJECT_NAME of the OEM (default: the flight's object_name attribute, else UNKNOWN)")
+    rc.add_argument("--object-id", default=None,
+                    help="OBJECT_ID of the OEM, e.g. the international designator (default: the flight's "
+                         "object_id attribute, else UNKNOWN)")
     rc.add_argument("--false-alarm-rate", type=float, default=0.01, metavar="ALPHA",
                     help="family-wise false-alarm rate of the model-adequacy tests (default 0.01)")
     rc.add_argument("--strict", action="store_true",
@@ -118,10 +152,10 @@ def cmd_reconstruct(args, progress):
                          "e.g. 0.01")
     epoch0_arg(args.epoch0)
     out_folder(args.out)
+    for opt, v in (("--object-name", args.object_name), ("--object-id", args.object_id)):
+        if v is not None and not (v.strip() and v.isprintable() and v.isascii()):
+            raise InputError(f"{opt} {v!r}: give printable ASCII text (it becomes a line of the OEM)")
     fl = flight.read_file(args.flight)
-    if not (args.epoch0 or fl.attrs.get("epoch0_utc")):
-        raise InputError(f"{args.flight} has no epoch0_utc attribute: give --epoch0 (UTC of liftoff, "
-                         "for the OEM), e.g. --epoch0 1972-12-07T05:33:00Z")
     from ..model.cases import receivers_for
     from ..model.mission import DEFAULT_MISSION, flight_for_mission, get_mission
     mission = get_mission(args.mission)
@@ -133,9 +167,11 @@ def cmd_reconstruct(args, progress):
                                   edit_sigma=args.edit_sigma if args.edit_sigma > 0 else None,
                                   progress=progress, false_alarm_rate=args.false_alarm_rate,
                                   receivers=receivers_for(case))
-    s = reconstruction_outputs(rec, args.out, args.epoch0)
+    s = reconstruction_outputs(rec, args.out, args.epoch0, object_name=args.object_name,
+                               object_id=args.object_id)
     msg = (f"converged in {s['iterations']} iterations; chi2/dof {s['chi2_per_dof']:.3f}; "
-           f"RMSP {s['rmsp_end_m']:.1f} m at the end; {s['edited']} residuals edited; flagged: "
+           f"RMSP {s['rmsp_end_m']:.1f} m at the end ({sigma_tag(s['sigma_convention'])}); {s['edited']} "
+           "residuals edited; flagged: "
            f"{s['flagged_sources'] or 'none'}")
     if "position_error_end_m" in s:
         msg += (f"; against the truth: position {s['position_error_end_m']:.1f} m, velocity "
@@ -178,10 +214,14 @@ def add_montecarlo(subs):
                          "than tr-da1569 its own case)")
     add_mission(mc)
     mc.add_argument("--truth-case", default=None, help="error model of the simulated truth (default: --case)")
+    _add_truth_options(mc)
     mc.add_argument("--malfunction", default=None, metavar="SOURCE:FACTOR",
                     help="inject one source at FACTOR times its sigma in every flight")
     mc.add_argument("--outliers", type=float, default=0.0, help="fraction of gross radar outliers")
-    mc.add_argument("--robust", choices=("huber",), default=None)
+    mc.add_argument("--robust", choices=("huber",), default=None,
+                    help="Huber re-weighting of the radar residuals in every reconstruction (k = 1.5: "
+                         "residuals beyond 1.5 sigma count linearly), as reconstruct --robust; default: "
+                         "plain least squares")
     mc.add_argument("--rate", type=float, default=1.0, help="radar observations per second")
     mc.add_argument("--seed0", type=int, default=1000, help="seed of the first flight")
     mc.add_argument("--figures", type=Path, default=None,
@@ -193,6 +233,13 @@ def _montecarlo_line(st, mal, stats_path) -> str:
             f"in {st.get('nees_state_interval')}: {st.get('nees_state_inside')}; NEES guidance "
             f"{st.get('nees_guidance_mean', float('nan')):.2f} in {st.get('nees_guidance_interval')}: "
             f"{st.get('nees_guidance_inside')}")
+    if "nees_trajectory_mean" in st:
+        line += (f"; NEES over the trajectory (mean over epochs) {st['nees_trajectory_mean']:.2f}: "
+                 f"{st['nees_trajectory_inside']}")
+    ex = st.get("excluded", {})
+    if ex.get("count"):
+        line += (f"; {ex['count']} run(s) left out of the statistics (estimation failed: "
+                 + ", ".join(f"{k} x {v}" for k, v in sorted(ex["reasons"].items())) + ")")
     if mal and "malfunction_detection_rate" in st:
         line += (f"; malfunction {mal[0]} flagged in {100 * st['malfunction_detection_rate']:.0f} % of flights, "
                  f"{st['other_flags_per_flight']:.2f} other flags per flight")
@@ -221,12 +268,14 @@ def cmd_montecarlo(args, progress):
         check_malfunction_source(args.malfunction, mal, args.truth_case or args.case)
     else:
         get_case(None if args.case == "reconstruction" else args.case, mission=mission)
+    mis = _mismatch_config(args)
     cfg = montecarlo.MonteCarloConfig(truth_case=args.truth_case or args.case, case=args.case,
                                       rate_hz=args.rate, malfunction=mal, outlier_fraction=args.outliers,
                                       robust=args.robust, seed0=args.seed0,
                                       mission=None if args.mission is None else str(
                                           mission.path if mission.name not in ("tr-da1569", "gnss-ascent")
-                                          else mission.name))
+                                          else mission.name),
+                                      truth_model=args.truth, mismatch_json=mis.to_json() if mis is not None else "")
     runs = montecarlo.run(args.runs, args.out, cfg, scheduler=args.scheduler, n_workers=args.workers,
                           progress=progress, dashboard=args.dashboard)
     st = montecarlo.statistics(runs, malfunction_source=mal[0] if mal else None)

@@ -91,7 +91,10 @@ from .flight_parts import (  # noqa: F401  (re-exported: the schema's constants 
     _read_radar,
     _read_telemetry,
     _read_truth,
+    duplicate_message,
+    duplicate_radar,
     number_identifiers,
+    telemetry_beyond_limit,
 )
 from .h5io import atomic_h5, open_h5, put, put_strings
 from .report_tables import REPORT_STATION_IDS, load_stations
@@ -297,9 +300,20 @@ def read_file(path) -> Flight:
         rt, st, kinds, val, sig = _read_radar(f, path, t, version)
         stations, sids, snames, receivers, id_num, st = _read_network(f, path, version, st)
         gnss = None if version == 1 else _read_gnss(f, path, t, {r[0]: n for n, r in receivers.items()})
+        dup = duplicate_radar(rt, st, kinds)
+        if dup is not None:
+            raise DataFileError(f"{path}:/radar: " + duplicate_message(
+                rt, st, kinds, dup, "keep one of each (a TDM imported twice with tdm-import --append adds "
+                "its records again)"))
         truth = _read_truth(f, path, t, id_num)
         attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()
-                 if k in ("description", "epoch0_utc", "seed", "malfunction")}
+                 if k in ("description", "epoch0_utc", "seed", "malfunction", "truth_model", "object_name",
+                          "object_id")}
+        for k in ("object_name", "object_id", "truth_model"):
+            v = attrs.get(k)
+            if v is not None and not (isinstance(v, str) and v.strip() and v.isascii() and v.isprintable()):
+                raise DataFileError(f"{path}: file attribute {k!r} = {v!r}: give printable ASCII text "
+                                    f"({SCHEMA_DOC})")
         if "epoch0_utc" in attrs:
             from .ccsds import check_epoch0  # the CCSDS time-code parser tdm-import/export use
             check_epoch0(attrs["epoch0_utc"], f"{path}: file attribute 'epoch0_utc'", DataFileError)

@@ -28,6 +28,7 @@ FIRST_OWN_NUMBER = 10             # numbers of identifiers that are not the repo
 STATION_NUMBERS = range(1, 10)     # one digit of the Appendix A tracking code
 MAX_QUANTUM_M_S = 1.0              # largest pulse weight pfep-graph simulates (cli --quantum)
 ON_GRID_TOLERANCE_S = 1e-6         # radar time to telemetry sample (reconstruct._epochs)
+MAX_SENSED_ACCEL_M_S2 = 200.0      # 20 g: a larger telemetered acceleration is a unit error
 _LAT_DEG, _LON_DEG, _H_M = (-90.0, 90.0), (-180.0, 360.0), (-1e4, 1e4)
 
 
@@ -103,12 +104,48 @@ def _read_telemetry(f, path):
         raise DataFileError(f"{path}:/telemetry/t_s starts at {t[0]} s; the first sample must "
                             "be liftoff, t = 0")
     dv = read(tg, "dv_pi_m_s", "m/s", shape=(t.size - 1, 3), path=path)
-    acc = np.abs(dv) / np.diff(t)[:, None]
-    if np.any(acc > 200.0):
-        k = int(np.argmax(acc.max(axis=1)))
-        raise DataFileError(f"{path}:/telemetry/dv_pi_m_s: interval {k} implies "
-                            f"{acc[k].max():.3g} m/s^2 (> 20 g); are the increments in m/s?")
+    bad = telemetry_beyond_limit(t, dv)
+    if bad is not None:
+        raise DataFileError(f"{path}:/telemetry/dv_pi_m_s: interval {bad[0]} implies "
+                            f"{bad[1]:.3g} m/s^2 (> 20 g); are the increments in m/s?")
     return t, dv
+
+
+def telemetry_beyond_limit(t_s, dv_pi_m_s):
+    """The first interval whose sensed acceleration on some axis exceeds
+    :data:`MAX_SENSED_ACCEL_M_S2` (20 g), as (interval, |a| m/s^2), or None. The
+    rule of the flight reader; ``simulate`` applies it to what it writes."""
+    acc = np.abs(np.asarray(dv_pi_m_s, dtype=float)) / np.diff(np.asarray(t_s, dtype=float))[:, None]
+    if not np.any(acc > MAX_SENSED_ACCEL_M_S2):
+        return None
+    k = int(np.argmax(acc.max(axis=1) > MAX_SENSED_ACCEL_M_S2))
+    return k, float(acc[k].max())
+
+
+def duplicate_radar(t_s, station, kind):
+    """The first pair of measurements of the same station and observable at the
+    same time (within :data:`ON_GRID_TOLERANCE_S`), as row indices (i, j), or None.
+    A measurement present twice would count twice and shrink the stated
+    uncertainty: every reader and ``reconstruct`` refuse it."""
+    t = np.asarray(t_s, dtype=float)
+    if t.size < 2:
+        return None
+    _, kind_i = np.unique(np.asarray(kind).astype(str), return_inverse=True)
+    st = np.asarray(station)
+    order = np.lexsort((t, kind_i, st))
+    same = ((st[order][1:] == st[order][:-1]) & (kind_i[order][1:] == kind_i[order][:-1])
+            & (np.diff(t[order]) <= ON_GRID_TOLERANCE_S))
+    if not np.any(same):
+        return None
+    n = int(np.argmax(same))
+    return tuple(sorted((int(order[n]), int(order[n + 1]))))
+
+
+def duplicate_message(t_s, station, kind, pair, fix: str) -> str:
+    """One line naming a duplicated measurement (see :func:`duplicate_radar`)."""
+    i, j = pair
+    return (f"station {station[i]} {kind[i]} at t = {float(t_s[i]):.6g} s appears more than once (rows "
+            f"{i} and {j}): a measurement counted twice shrinks the stated uncertainty; {fix}")
 
 
 def _check_times(path, name, rt, t):

@@ -62,6 +62,7 @@ from ..model.parameters import (
 from ..physics.dynamics import integrate_telemetry, propagate_spans
 from ..physics.observables import FIX_KINDS
 from . import adequacy, graph
+from .data_checks import check_edited_fraction, check_no_duplicates
 from .discretisation import piecewise_constant_floor
 from .g_sensitive_scale import resolve_g_scale
 from .linear_system import LinearSystem
@@ -489,6 +490,7 @@ def reconstruct(flight: Flight, case: str | Case = "reconstruction", robust: str
     if not case.telemetry:
         raise InputError(f"case {case.name!r} is tracking-only (telemetry = false); a reconstruction "
                          "integrates the flight's telemetry: choose a case with telemetry")
+    check_no_duplicates(flight)
     flight = with_fix_rows(velocity_quantisation(flight))
     fit = _setup(flight, case, grid_s, receivers=receivers)
     # initial: the telemetry alone, from the pad (the state at liftoff is known)
@@ -504,6 +506,7 @@ def reconstruct(flight: Flight, case: str | Case = "reconstruction", robust: str
     if not st.converged:
         raise ConvergenceError(f"Gauss-Newton did not converge in {st.iters} iterations (last step "
                                f"{st.history[-1]['max_step']:.3g}); check the data (outliers: --robust)")
+    check_edited_fraction(flight, st.used, edit_sigma)
     rec = _result(fit, st, t_start)
     rec.adequacy = _assess(fit, st, rec, false_alarm_rate)
     rec.timings["total_s"] = time.perf_counter() - t_start

@@ -22,6 +22,20 @@ from .mission import get_mission
 from .param import Param  # noqa: F401  (the parameter type lives in model/param.py)
 
 SIGMA_CONVENTION_FACTOR = {"report": 1.0, "physical": 1.0 / 3.0}
+# what sqrt(P) means under each convention (docs/design.md, "Sigma convention"): written beside
+# every uncertainty the package prints or writes
+SIGMA_CONVENTION_NOTE = {
+    "report": "report convention: every sigma is sqrt(P), with the report's tabulated '3 sigma' prior "
+              "values used as 1-sigma (as the 1967 program did), so sqrt(P) is the report's '3 sigma'",
+    "physical": "physical convention: every sigma is sqrt(P), a physical 1-sigma (the report's tabulated "
+                "'3 sigma' prior values divided by 3)",
+}
+
+
+def sigma_tag(sigma_convention: str) -> str:
+    """A short label of what a printed sigma is, e.g. for console lines."""
+    return ("sqrt P, report convention = the report's '3 sigma'" if sigma_convention == "report"
+            else "sqrt P, physical 1-sigma")
 
 
 def guidance_prior_sigmas(case):

@@ -120,7 +120,8 @@ def three_sigma_factor(sigma_convention: str) -> float:
 
 
 def three_sigma_label(sigma_convention: str) -> str:
-    return ("3σ (report convention: sqrt P)" if sigma_convention == "report" else "3σ = 3 sqrt P")
+    return ("3σ (report convention: sqrt P)" if sigma_convention == "report"
+            else "3σ = 3 sqrt P (physical convention)")
 
 
 _UDC_FIGS = (  # (figure number, column in sigma_udc, title)
@@ -208,7 +209,7 @@ def _pv_axes(ax, runs, off, what, f3, conv):
         if not multi:
             for k, comp in enumerate(("UP", "DR", "CR")):
                 ax.semilogy(t[1:], f3 * udc[1:, off + k], color=colors[k + 1], lw=1.0,
-                            label=f"{comp} {three_sigma_label(conv).split(' ')[0]}")
+                            label=f"{comp} {three_sigma_label(conv)}")
     ax.set_ylabel(f"{what} uncertainty ({unit})")
     ax.legend(fontsize=7)
 
@@ -219,7 +220,7 @@ def fig_source_history(runs: dict, program: int, num: str, out_dir, relative: bo
     src = source_by_key(program)
     conv = _conv_of(runs)
     f3 = three_sigma_factor(conv)
-    fig, ax = new(f"Fig. {num}  {three_sigma_label(conv).split(' ')[0]} uncertainty in {program} "
+    fig, ax = new(f"Fig. {num}  {three_sigma_label(conv)} uncertainty in {program} "
                   f"({src.kind}, {src.axis})")
     for n, (name, res) in enumerate(runs.items()):
         i = res.ls.param_index(program)
@@ -231,7 +232,7 @@ def fig_source_history(runs: dict, program: int, num: str, out_dir, relative: bo
         ax.set_ylabel("sigma / initial sigma")
         ax.set_yscale("log")
     else:
-        ax.set_ylabel(f"{three_sigma_label(conv).split(' ')[0]} ({src.unit_si})")
+        ax.set_ylabel(f"{three_sigma_label(conv)} ({src.unit_si})")
         if len(runs) > 2:
             ax.set_yscale("log")
     ax.legend(fontsize=7)
@@ -312,10 +313,14 @@ def reconstruction_figures(rec, truth, out_dir):
     rot = udc_R_li(rec.x_li[:, :3])
     sig = udc_sigmas(rec.p_x, rec.x_li[:, :3])
     fig, axes = plt.subplots(2, 1, figsize=(7.5, 6.0), sharex=True)
-    fig.suptitle("Best-estimate trajectory: 3-sigma envelope" + (" and errors against the truth" if truth else ""))
+    conv = rec.case.sigma_convention
+    fig.suptitle("Best-estimate trajectory: ±3 sqrt(P) envelope" + (" and errors against the truth" if truth
+                                                                     else "")
+                 + f"\nP: the estimator's covariance, {conv} convention "
+                 + ("(tabulated 3σ priors used as 1σ)" if conv == "report" else "(physical 1σ)"), fontsize=9)
     for ax, off, unit in ((axes[0], 0, "m"), (axes[1], 3, "m/s")):
         for k, comp in enumerate(("UP", "DR", "CR")):
-            line, = ax.plot(rec.t_s, 3 * sig[:, off + k], lw=1.0, label=f"3 sigma {comp}")
+            line, = ax.plot(rec.t_s, 3 * sig[:, off + k], lw=1.0, label=f"±3 sqrt(P) {comp}")
             ax.plot(rec.t_s, -3 * sig[:, off + k], lw=1.0, color=line.get_color())
             if truth:
                 err = np.einsum("kij,kj->ki", rot, truth["state_error"][:, off:off + 3])[:, k]

@@ -307,12 +307,16 @@ def stage_corrections(telemetry: Telemetry, programs, e, coef_scale=None,
 
 
 def integrate_telemetry(x0, telemetry: Telemetry, pole, programs=(), e=None, coef_scale=None,
-                        samples=None):
+                        samples=None, accel_stages=None):
     """Integrate the telemetry from ``x0`` (the same RK4 step as
     :func:`rk4_step`, in plain floats for a fast sequential pass).
 
     With ``e`` the sensed acceleration is corrected by -delta_a(e). Returns
     the states at ``samples`` (default every sample), shape (len, 6).
+    ``accel_stages`` (optional): the sensed acceleration at the start, the
+    middle and the end of every interval, three arrays (N, 3) in m/s^2, used
+    instead of the piecewise-constant ``dv / h`` (a continuously varying
+    acceleration, as the mismatch truth of ``analysis/mismatch.py`` has).
     """
     import math
 
@@ -332,7 +336,11 @@ def integrate_telemetry(x0, telemetry: Telemetry, pole, programs=(), e=None, coe
 
     a = telemetry.a_pi_m_s2
     corr = stage_corrections(telemetry, programs, e, coef_scale)
-    if corr is not None:
+    if accel_stages is not None:
+        if corr is not None:
+            raise ValueError("integrate_telemetry: give accel_stages or platform errors e, not both")
+        a0, a5, a1 = (np.asarray(s_, dtype=float).tolist() for s_ in accel_stages)
+    elif corr is not None:
         a0 = (a - corr[0.0]).tolist()
         a5 = (a - corr[0.5]).tolist()
         a1 = (a - corr[1.0]).tolist()
