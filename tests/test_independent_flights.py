@@ -414,12 +414,13 @@ def test_pruned_model_flagged_by_the_package(workdir):
     assert run.returncode == 0 and "model adequacy" in run.stderr        # warnings, exit 0 without --strict
 
 
-@pytest.mark.xfail(strict=True, reason="pfep-graph reconstruct refuses a flight without epoch0_utc "
-                   "(exit 2: 'give --epoch0'); issue 10 item 6 asks it to skip the OEM and say so")
 def test_cli_reconstructs_a_flight_without_epoch0(clean_flight, workdir):
+    # issue 10 item 6: no epoch0_utc, so no OEM, and a warning that says how to get it
     run = _cli_reconstruct(clean_flight[1], workdir / "rec_clean")
     assert run.returncode == 0, run.stderr
     assert (workdir / "rec_clean" / "reconstruction.json").exists()
+    assert not (workdir / "rec_clean" / "trajectory.oem").exists()
+    assert "--epoch0" in run.stderr
 
 
 # --------------------------------------------------------------------------- 4. early flight

@@ -110,12 +110,13 @@ def test_the_continuous_truth_agrees_with_an_independent_integrator(nom):
 
 
 def test_the_truth_is_not_the_estimators_piecewise_constant_dynamics(nom):
-    """The estimator's integration of the (error-free, unquantised) telemetry misses the
-    continuous truth by more than 1 mm (it is an approximation here) and by less than
-    0.5 m at 10 Hz; on the matched truth it is exact (5e-9 m: round-off)."""
+    """The estimator's integration of the (error-free, unquantised) 10 Hz telemetry misses
+    the continuous truth by 2.9 cm at most (measured, largest component; docs/guide.md says
+    about 3 cm), held to 1..5 cm: an approximation here; on the matched truth it is exact
+    (5e-9 m: round-off)."""
     from pfep_graph.physics.dynamics import Telemetry, integrate_telemetry
     zero = {p: 0.0 for p in range(1, 31)}
-    for truth, lo, hi in (("matched", -1.0, 1e-6), ("mismatch", 1e-3, 0.5)):
+    for truth, lo, hi in (("matched", -1.0, 1e-6), ("mismatch", 0.01, 0.05)):
         fl = simulate.simulate(seed=2, truth=truth, mismatch=QUIET if truth == "mismatch" else None,
                                quantum_m_s=0.0, errors=zero)
         x = integrate_telemetry(nom.x_li[0], Telemetry(fl.telemetry.t_s, fl.telemetry.dv_pi_m_s), nom.pole_li)

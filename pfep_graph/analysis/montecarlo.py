@@ -85,8 +85,23 @@ def run_one(seed: int, cfg: MonteCarloConfig) -> dict:
             "guidance_cov": rec.p_params[np.ix_(gi, gi)],
             "nees_state": tr["nees_state_end"], "nees_guidance": tr["nees_guidance"],
             "nees_trajectory": tr["nees_trajectory_mean"],
-            "flagged": np.array(rec.flagged_sources(), dtype=int),
+            "flagged": np.array(rec.flagged_sources(), dtype=int), **_adequacy_record(rec, fl),
             "edited": len(rec.edited), "chi2_per_dof": rec.chi2 / max(rec.dof, 1)}
+
+
+def _adequacy_record(rec, fl) -> dict:
+    """The model-adequacy outcome of one run: p-value of the whole fit, the stations its
+    flags name, and the stations with true tracking errors the estimation model leaves
+    out (so a study can check that a flag names one of them)."""
+    a = getattr(rec, "adequacy", None) or {}
+    flags = a.get("flags", []) if isinstance(a, dict) else []
+    est = {p.id for p in rec.params if not p.neglected}
+    codes = [int(c) for c, v in zip(fl.truth["tracking_code"], fl.truth["tracking_bias"]) if v != 0.0]
+    return {"adequacy_p_value": float(a.get("p_value", np.nan)) if isinstance(a, dict) else np.nan,
+            "adequacy_flag_stations": np.array(sorted({int(f["station"]) for f in flags
+                                                       if f.get("station") is not None}), dtype=int),
+            "adequacy_flags": len(flags),
+            "left_out_stations": np.array(sorted({c // 100 for c in codes if c not in est}), dtype=int)}
 
 
 def _write(path, cfg: MonteCarloConfig, runs: dict) -> None:
@@ -115,6 +130,11 @@ def _write(path, cfg: MonteCarloConfig, runs: dict) -> None:
             put(g, "guidance_index", r["guidance_index"], "-")
             put(g, "guidance_cov", r["guidance_cov"], "SI")
             put(g, "flagged", r["flagged"], "-")
+            if np.isfinite(r["adequacy_p_value"]):
+                g.attrs["adequacy_p_value"] = r["adequacy_p_value"]
+            g.attrs["adequacy_flags"] = r["adequacy_flags"]
+            put(g, "adequacy_flag_stations", r["adequacy_flag_stations"], "-")
+            put(g, "left_out_stations", r["left_out_stations"], "-")
 
 
 def _read_config(f, path) -> MonteCarloConfig:
@@ -154,6 +174,12 @@ def read_runs(path) -> tuple[MonteCarloConfig | None, dict]:
                     r[k] = attr_number(g, k, where)
                 r["nees_trajectory"] = (attr_number(g, "nees_trajectory", where)
                                         if "nees_trajectory" in g.attrs else float("nan"))
+                if "adequacy_flags" in g.attrs:
+                    r["adequacy_p_value"] = (attr_number(g, "adequacy_p_value", where)
+                                             if "adequacy_p_value" in g.attrs else float("nan"))
+                    r["adequacy_flags"] = attr_number(g, "adequacy_flags", where, integer=True)
+                    for k in ("adequacy_flag_stations", "left_out_stations"):
+                        r[k] = read(g, k, None, path=str(path), dtype=int)
                 for k in ("state_error_end", "p_end", "param_id", "param_error", "param_sigma",
                           "guidance_index", "guidance_cov", "flagged"):
                     r[k] = read(g, k, None, path=str(path), dtype=int if k in (
@@ -245,6 +271,13 @@ def statistics(runs: dict, top=TOP12, malfunction_source: int | None = None) -> 
         out["malfunction_source"] = malfunction_source
         out["malfunction_detection_rate"] = float(det)
         out["other_flags_per_flight"] = float(others)
+    if all("adequacy_flags" in r for r in ok):
+        flagged = [bool(r["adequacy_flags"]) for r in ok]
+        names_left_out = [bool(set(r["adequacy_flag_stations"].tolist()) & set(r["left_out_stations"].tolist()))
+                          for r in ok]
+        out["adequacy_flagged_fraction"] = float(np.mean(flagged))
+        out["adequacy_flag_names_left_out_station_fraction"] = float(np.mean(names_left_out))
+        out["adequacy_flags_per_flight_mean"] = float(np.mean([r["adequacy_flags"] for r in ok]))
     out["seconds_mean"] = float(np.mean([r["seconds"] for r in ok]))
     out["iterations_mean"] = float(np.mean([r["iterations"] for r in ok]))
     return out
