@@ -3,6 +3,7 @@
 * :mod:`.budget`: the no-tracking error budget (Section 5.1, Table 5-1) and the
   experiments that explain its differences;
 * :mod:`.simulate`: the flight simulator (seeded flights with known truth);
+* :mod:`.mismatch`: the mismatch truth of the simulator, richer than any estimation case;
 * :mod:`.studies`: the report's studies of Sections 5 and 6 (numbers, figures, the rows
   beside the report's), as independent jobs;
 * :mod:`.reproduction`: the reproduction report (every published number beside ours);
@@ -15,5 +16,5 @@
 
 May import: every layer below (output, estimation, factors, model, data, physics, base);
 not the CLI. Inside the layer the imports run one way: budget < studies < reproduction <
-main_job, simulate and reconstruction_outputs < montecarlo, main_job.
+main_job, mismatch < simulate, simulate and reconstruction_outputs < montecarlo, main_job.
 """
