@@ -294,3 +294,9 @@ def test_ctrl_c_in_montecarlo_is_one_line(tmp_path):
     lines = [ln for ln in err.splitlines() if ln.strip() and "Monte Carlo " not in ln and not ln.startswith("[")]
     assert p.returncode == 130, err[-2000:]
     assert "Traceback" not in err and len(lines) == 1 and "interrupted" in lines[0], err[-2000:]
+
+
+def test_montecarlo_refuses_flights_simulate_refuses(tmp_path, capsys):
+    rc, _, err = _cli(["montecarlo", "--runs", "1", "--malfunction", "17:1e6", "--out", str(tmp_path / "mc.h5"),
+                       "--workers", "1"], capsys)
+    assert rc == 2 and len(err) == 1 and "20 g" in err[0], err

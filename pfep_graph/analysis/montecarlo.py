@@ -65,9 +65,12 @@ def run_one(seed: int, cfg: MonteCarloConfig) -> dict:
     from ..model.cases import get_case, receivers_for
     from ..model.mission import DEFAULT_MISSION, get_mission
     mission = get_mission(cfg.mission)
-    fl = simulate.simulate(seed=seed, case=cfg.truth_case, rate_hz=cfg.rate_hz,
-                           malfunction=cfg.malfunction, outlier_fraction=cfg.outlier_fraction,
-                           mission=cfg.mission, truth=cfg.truth_model, mismatch=cfg.mismatch())
+    try:
+        fl = simulate.simulate(seed=seed, case=cfg.truth_case, rate_hz=cfg.rate_hz,
+                               malfunction=cfg.malfunction, outlier_fraction=cfg.outlier_fraction,
+                               mission=cfg.mission, truth=cfg.truth_model, mismatch=cfg.mismatch())
+    except ValueError as exc:         # a flight simulate refuses (e.g. beyond 20 g): the options are wrong
+        raise InputError(f"flight of seed {seed}: {exc}") from None
     own = mission.name != DEFAULT_MISSION
     case = get_case(None if own and cfg.case == "reconstruction" else cfg.case, mission=mission)
     try:
