@@ -144,6 +144,8 @@ def test_reconstruct_without_epoch0_skips_the_oem_and_says_how(files, tmp_path, 
     assert not (tmp_path / "rec" / "trajectory.oem").exists() and "trajectory.oem" not in s["files"]
     assert any("--epoch0" in w and "no trajectory.oem" in w for w in s["warnings"])
     assert any("--epoch0" in ln for ln in err)
+    html = (tmp_path / "rec" / "report.html").read_text()
+    assert "no trajectory.oem" in html and "Warnings" in html
     rc, _, err = _cli(["reconstruct", str(p), "--out", str(tmp_path / "rec2"), "--epoch0",
                        "1972-12-07T05:33:00Z"], capsys)
     assert rc == 0 and (tmp_path / "rec2" / "trajectory.oem").exists()

@@ -248,6 +248,13 @@ def reconstruction_report(rec, summary: dict, stats: list, screen: list, out_dir
         pg.p(f"... and {len(rec.edited) - 200} more (reconstruction.h5, residuals/used)")
     pg.h2("Figures")
     pg.figures([f for f in summary.get("files", []) if f.endswith(".png")])
-    pg.p("Files: reconstruction.h5 (trajectory, covariances, estimates, residuals), trajectory.oem (CCSDS "
-         "OEM with covariance), estimates.md, residual_statistics.csv, reconstruction.json.")
+    files = summary.get("files", [])
+    pg.p("Files: reconstruction.h5 (trajectory, covariances, estimates, residuals), "
+         + ("trajectory.oem (CCSDS OEM with covariance), " if "trajectory.oem" in files else
+            "no trajectory.oem (the UTC of liftoff is unknown: see the warnings), ")
+         + "estimates.md, residual_statistics.csv, reconstruction.json.")
+    if summary.get("warnings"):
+        pg.h2("Warnings")
+        for w in summary["warnings"]:
+            pg.p(w)
     return pg.write(Path(out_dir) / "report.html")
