@@ -66,6 +66,7 @@ def _row(part, title, st, v, seconds) -> str:
             f"{st.get('nees_trajectory_mean', float('nan')):.2f} | {band[0]:.2f}..{band[1]:.2f} | "
             f"{100 * st.get('adequacy_flagged_fraction', float('nan')):.1f} % | "
             f"{100 * st.get('adequacy_flag_names_left_out_station_fraction', float('nan')):.1f} % | "
+            f"{100 * st.get('adequacy_suggests_left_out_code_fraction', float('nan')):.1f} % | "
             f"{'yes' if v['holds'] else '**no**'} | {seconds:.0f} |")
 
 
@@ -90,8 +91,9 @@ def main(argv=None) -> int:
         rows.append(_row(part, title, st, v, seconds))
         print(rows[-1], flush=True)
     head = ("| part | converged | mean NEES final (6-D) | mean NEES over the trajectory | 95 % band | "
-            "flagged by adequacy tests | flag names a left-out station | holds | wall s |\n"
-            "|---|---:|---:|---:|---:|---:|---:|---|---:|")
+            "flagged by adequacy tests | flag names a left-out station | suggests a left-out parameter | "
+            "holds | wall s |\n"
+            "|---|---:|---:|---:|---:|---:|---:|---:|---|---:|")
     md = (f"Mismatch-truth acceptance, {args.runs} flights per part, seeds {args.seed0}.."
           f"{args.seed0 + args.runs - 1} (scripts/validate_mismatch.py)\n\n" + head + "\n" + "\n".join(rows) + "\n")
     (args.out / "mismatch_study.md").write_text(md)

@@ -104,6 +104,9 @@ def _adequacy_record(rec, fl) -> dict:
             "adequacy_flag_stations": np.array(sorted({int(f["station"]) for f in flags
                                                        if f.get("station") is not None}), dtype=int),
             "adequacy_flags": len(flags),
+            "adequacy_suggest_codes": np.array(sorted({int(f["suggest_code"]) for f in flags
+                                                       if f.get("suggest_code") is not None}), dtype=int),
+            "left_out_codes": np.array(sorted(c for c in codes if c not in est), dtype=int),
             "left_out_stations": np.array(sorted({c // 100 for c in codes if c not in est}), dtype=int)}
 
 
@@ -138,6 +141,8 @@ def _write(path, cfg: MonteCarloConfig, runs: dict) -> None:
             g.attrs["adequacy_flags"] = r["adequacy_flags"]
             put(g, "adequacy_flag_stations", r["adequacy_flag_stations"], "-")
             put(g, "left_out_stations", r["left_out_stations"], "-")
+            put(g, "adequacy_suggest_codes", r["adequacy_suggest_codes"], "-")
+            put(g, "left_out_codes", r["left_out_codes"], "-")
 
 
 def _read_config(f, path) -> MonteCarloConfig:
@@ -181,7 +186,8 @@ def read_runs(path) -> tuple[MonteCarloConfig | None, dict]:
                     r["adequacy_p_value"] = (attr_number(g, "adequacy_p_value", where)
                                              if "adequacy_p_value" in g.attrs else float("nan"))
                     r["adequacy_flags"] = attr_number(g, "adequacy_flags", where, integer=True)
-                    for k in ("adequacy_flag_stations", "left_out_stations"):
+                    for k in ("adequacy_flag_stations", "left_out_stations", "adequacy_suggest_codes",
+                              "left_out_codes"):
                         r[k] = read(g, k, None, path=str(path), dtype=int)
                 for k in ("state_error_end", "p_end", "param_id", "param_error", "param_sigma",
                           "guidance_index", "guidance_cov", "flagged"):
@@ -281,6 +287,8 @@ def statistics(runs: dict, top=TOP12, malfunction_source: int | None = None) -> 
         out["adequacy_flagged_fraction"] = float(np.mean(flagged))
         out["adequacy_flag_names_left_out_station_fraction"] = float(np.mean(names_left_out))
         out["adequacy_flags_per_flight_mean"] = float(np.mean([r["adequacy_flags"] for r in ok]))
+        out["adequacy_suggests_left_out_code_fraction"] = float(np.mean(
+            [bool(set(r["adequacy_suggest_codes"].tolist()) & set(r["left_out_codes"].tolist())) for r in ok]))
     out["seconds_mean"] = float(np.mean([r["seconds"] for r in ok]))
     out["iterations_mean"] = float(np.mean([r["iterations"] for r in ok]))
     return out
