@@ -199,36 +199,26 @@ def test_cli_simulate_with_a_mismatch_truth(tmp_path):
     assert run.returncode == 2 and "--truth mismatch" in run.stderr
 
 
-def _every_bias_case():
-    """Every channel, location and clock of every station estimated, the reconstruction
-    case's platform model: the model the mismatch truth's acceptance (a) needs."""
-    from pfep_graph.data.report_tables import all_tracking_codes
-    from pfep_graph.model.cases import get_case
-    base = get_case("reconstruction")
-    codes = {c for c in all_tracking_codes() if c % 100 in (1, 3, 4, 7, 8, 9)} | {100 * s + 10 for s in base.stations}
-    return dataclasses.replace(base, name="every_bias", tracking=tuple(sorted(codes)))
-
-
-def test_few_mismatch_flights_every_bias_model_consistent_pruned_model_not():
+def test_few_mismatch_flights_default_model_consistent_pruned_model_flagged():
     """Acceptance (a) and (b) in small (6 flights; the 200-flight study is
-    scripts/validate_mismatch.py): the every-bias model's mean NEES of the final state and
-    over the trajectory inside the 95 % band of 6 flights; the report's pruned model far
-    outside. Measured: every-bias 5.65 final, 6.26 trajectory; pruned about 100."""
+    scripts/validate_mismatch.py): the default model (every bias, location and clock of
+    every station) has its mean NEES of the final state and over the trajectory inside the
+    95 % band of 6 flights; the report's pruned model is flagged by the model-adequacy tests
+    in every flight, a flag naming a station whose biases it leaves out."""
     from scipy import stats
 
+    from pfep_graph.analysis.montecarlo import _adequacy_record
     from pfep_graph.analysis.reconstruction_outputs import truth_comparison
     from pfep_graph.estimation import reconstruct
     n = 6
     lo, hi = stats.chi2.ppf(0.025, 6 * n) / n, stats.chi2.ppf(0.975, 6 * n) / n
-    every, pruned = _every_bias_case(), "reconstruction"
-    res = {every.name: ([], []), pruned: ([], [])}
+    fin, traj, named = [], [], []
     for seed in range(n):
         fl = simulate.simulate(seed=seed, truth="mismatch")
-        for case in (every, pruned):
-            tr = truth_comparison(reconstruct.reconstruct(fl, case))
-            name = case if isinstance(case, str) else case.name
-            res[name][0].append(tr["nees_state_end"])
-            res[name][1].append(tr["nees_trajectory_mean"])
-    fin, traj = (float(np.mean(v)) for v in res[every.name])
-    assert lo <= fin <= hi and lo <= traj <= hi, (fin, traj, lo, hi)
-    assert np.mean(res[pruned][0]) > 3 * hi, res[pruned][0]
+        tr = truth_comparison(reconstruct.reconstruct(fl, "reconstruction"))
+        fin.append(tr["nees_state_end"])
+        traj.append(tr["nees_trajectory_mean"])
+        a = _adequacy_record(reconstruct.reconstruct(fl, "reconstruction_report"), fl)
+        named.append(bool(set(a["adequacy_flag_stations"]) & set(a["left_out_stations"])))
+    assert lo <= np.mean(fin) <= hi and lo <= np.mean(traj) <= hi, (fin, traj, lo, hi)
+    assert all(named), named
