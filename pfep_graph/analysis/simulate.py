@@ -288,6 +288,28 @@ def _mismatch_truth(nom, case: Case, opts: SimulationOptions, rng, g, e, station
     return x_true, tel_idx, dv_tel, loc, bias, (ct.state_at, clock, cfg.jitter_sigma_s), record
 
 
+def _truth(x_true, record: dict, g_codes, g_bias) -> dict:
+    """The flight's /truth: the true states, the drawn values and the receivers' biases."""
+    out = {"x_li": x_true, **record}
+    out["tracking_code"] = np.concatenate([np.asarray(record["tracking_code"], dtype=np.int64),
+                                           np.asarray(g_codes, dtype=np.int64)])
+    out["tracking_bias"] = np.concatenate([np.asarray(record["tracking_bias"], dtype=float),
+                                           np.asarray(g_bias, dtype=float)])
+    return out
+
+
+def _check_telemetry_limit(t_s, dv_tel, opts: SimulationOptions) -> None:
+    """ValueError when the telemetry breaks the flight reader's 20 g rule (what
+    reconstruct would refuse, simulate does not write)."""
+    bad = telemetry_beyond_limit(t_s, dv_tel)
+    if bad is not None:
+        cause = (f"the malfunction {opts.malfunction[0]} x {opts.malfunction[1]:g} sigma"
+                 if opts.malfunction is not None else "the drawn errors")
+        raise ValueError(f"the simulated telemetry would imply {bad[1]:.4g} m/s^2 (> 20 g) at "
+                         f"t = {t_s[bad[0]]:g} s, which reconstruct refuses as a unit error: "
+                         f"{cause} is beyond any platform; give a smaller factor")
+
+
 def _check_truth_option(opts: SimulationOptions) -> None:
     if opts.truth not in ("matched", "mismatch"):
         raise ValueError(f"truth = {opts.truth!r}: use 'matched' (the case's own model) or 'mismatch' "
@@ -353,13 +375,7 @@ def simulate(opts: SimulationOptions | None = None, nom=None, errors: dict | Non
         raise ValueError(f"case {case.name!r} has no radar visible above the {opts.elevation_mask_deg:g} "
                          f"deg mask (stations {list(case.stations)}, observables "
                          f"{list(case.observables)}): choose a --case with tracking")
-    bad = telemetry_beyond_limit(ts[tel_idx], dv_tel)
-    if bad is not None:
-        cause = (f"the malfunction {opts.malfunction[0]} x {opts.malfunction[1]:g} sigma"
-                 if opts.malfunction is not None else "the drawn errors")
-        raise ValueError(f"the simulated telemetry would imply {bad[1]:.4g} m/s^2 (> 20 g) at "
-                         f"t = {ts[tel_idx][bad[0]]:g} s, which reconstruct refuses as a unit error: "
-                         f"{cause} is beyond any platform; give a smaller factor")
+    _check_telemetry_limit(ts[tel_idx], dv_tel, opts)
     rt = np.concatenate(rows_t)
     rs = np.concatenate(rows_s)
     rk = np.concatenate(rows_k)
@@ -371,16 +387,12 @@ def simulate(opts: SimulationOptions | None = None, nom=None, errors: dict | Non
     trk_f = conv * case.tracking_sigma_factor
     gnss, g_codes, g_bias = _gnss_fixes(nom, receivers, rng, x_true, tel_idx,
                                         trk_f * case.random_sigma_factor, trk_f)
-    here = np.array([split_code(p.id)[0] in stations for p in t], dtype=bool)
     if record is None:
-        truth = {"x_li": x_true[tel_idx], "guidance_program": np.array(programs), "guidance_error": e,
-                 "tracking_code": np.array([p.id for p, h in zip(t, here) if h] + list(g_codes),
-                                           dtype=np.int64),
-                 "tracking_bias": np.concatenate([w[here], g_bias]), "thrust_dispersion": disp}
-    else:
-        truth = {"x_li": x_true[tel_idx], **record}
-        truth["tracking_code"] = np.concatenate([record["tracking_code"], np.asarray(g_codes, dtype=int)])
-        truth["tracking_bias"] = np.concatenate([record["tracking_bias"], np.asarray(g_bias, dtype=float)])
+        here = np.array([split_code(p.id)[0] in stations for p in t], dtype=bool)
+        record = {"guidance_program": np.array(programs), "guidance_error": e,
+                  "tracking_code": np.array([p.id for p, h in zip(t, here) if h], dtype=np.int64),
+                  "tracking_bias": w[here], "thrust_dispersion": disp}
+    truth = _truth(x_true[tel_idx], record, g_codes, g_bias)
     attrs = {"description": f"pfep-graph simulated flight, seed {opts.seed}, case {case.name}"
                             + (", mismatch truth" if opts.truth == "mismatch" else ""),
              "seed": int(opts.seed), "epoch0_utc": AS512_LIFTOFF_UTC, "truth_model": opts.truth,
