@@ -310,6 +310,27 @@ def _check_telemetry_limit(t_s, dv_tel, opts: SimulationOptions) -> None:
                          f"{cause} is beyond any platform; give a smaller factor")
 
 
+def _mission_setup(opts: SimulationOptions, nom, stations, receivers):
+    """The mission's telemetry quantum, nominal, case, stations and receivers:
+    (opts, nom, case, stations, receivers)."""
+    from ..data import nominal as nominal_mod
+    from ..model.cases import receivers_for, stations_for
+    from ..model.mission import DEFAULT_MISSION, get_mission
+    mission = get_mission(opts.mission)
+    own_network = mission.name != DEFAULT_MISSION
+    if opts.quantum_m_s is None:
+        opts = replace(opts, quantum_m_s=mission.telemetry_quantum_m_s)
+    nom = nom or (mission.nominal() if own_network else nominal_mod.load())
+    # the report's mission: the case named (default 'reconstruction'); another: its own case
+    case = get_case(opts.case if opts.case != "reconstruction" or not own_network else None,
+                    mission=mission)
+    if own_network and stations is None:
+        stations = stations_for(case)
+    if not receivers:
+        receivers = receivers_for(case)
+    return opts, nom, case, stations, receivers
+
+
 def _check_truth_option(opts: SimulationOptions) -> None:
     if opts.truth not in ("matched", "mismatch"):
         raise ValueError(f"truth = {opts.truth!r}: use 'matched' (the case's own model) or 'mismatch' "
@@ -330,24 +351,10 @@ def simulate(opts: SimulationOptions | None = None, nom=None, errors: dict | Non
     "mismatch"`` draws the truth from the richer model of :mod:`.mismatch`
     (``errors`` then sets guidance values only).
     """
-    from ..data import nominal as nominal_mod
     opts = replace(opts or SimulationOptions(), **kw)
     _check_truth_option(opts)
-    from ..model.cases import receivers_for, stations_for
-    from ..model.mission import DEFAULT_MISSION, get_mission
-    mission = get_mission(opts.mission)
-    own_network = mission.name != DEFAULT_MISSION
-    if opts.quantum_m_s is None:
-        opts = replace(opts, quantum_m_s=mission.telemetry_quantum_m_s)
-    nom = nom or (mission.nominal() if own_network else nominal_mod.load())
+    opts, nom, case, stations, receivers = _mission_setup(opts, nom, stations, receivers)
     rng = np.random.default_rng(opts.seed)
-    # the report's mission: the case named (default 'reconstruction'); another: its own case
-    case = get_case(opts.case if opts.case != "reconstruction" or not own_network else None,
-                    mission=mission)
-    if own_network and stations is None:
-        stations = stations_for(case)
-    if not receivers:
-        receivers = receivers_for(case)
     g, e, t, w = _draw_truth(case, rng, opts.malfunction, stations)
     if errors:
         for i, p in enumerate(g):
