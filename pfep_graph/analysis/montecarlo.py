@@ -17,13 +17,14 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import numpy as np
 from scipy import stats as sps
 
 from ..data.h5io import atomic_h5, attr_bool, attr_number, open_h5, put, read
+from ..errors import EstimationError, InputError
 from ..output.progress import SILENT
 from .dask_cluster import dask_client
 
@@ -44,6 +45,15 @@ class MonteCarloConfig:
     seed0: int = 1000
     mission: str | None = None          # name or file (default tr-da1569); "reconstruction" means
                                         # the mission's own case for another mission
+    truth_model: str = "matched"         # "matched" or "mismatch" (analysis/mismatch.py)
+    mismatch_json: str = ""              # MismatchConfig.to_json() of a mismatch truth ("" = defaults)
+
+    def mismatch(self):
+        """The :class:`~.mismatch.MismatchConfig` of a mismatch truth, else None."""
+        from .mismatch import MismatchConfig
+        if self.truth_model != "mismatch":
+            return None
+        return MismatchConfig.from_json(self.mismatch_json) if self.mismatch_json else MismatchConfig()
 
 
 def run_one(seed: int, cfg: MonteCarloConfig) -> dict:
@@ -55,14 +65,17 @@ def run_one(seed: int, cfg: MonteCarloConfig) -> dict:
     from ..model.cases import get_case, receivers_for
     from ..model.mission import DEFAULT_MISSION, get_mission
     mission = get_mission(cfg.mission)
-    fl = simulate.simulate(seed=seed, case=cfg.truth_case, rate_hz=cfg.rate_hz,
-                           malfunction=cfg.malfunction, outlier_fraction=cfg.outlier_fraction,
-                           mission=cfg.mission)
+    try:
+        fl = simulate.simulate(seed=seed, case=cfg.truth_case, rate_hz=cfg.rate_hz,
+                               malfunction=cfg.malfunction, outlier_fraction=cfg.outlier_fraction,
+                               mission=cfg.mission, truth=cfg.truth_model, mismatch=cfg.mismatch())
+    except ValueError as exc:         # a flight simulate refuses (e.g. beyond 20 g): the options are wrong
+        raise InputError(f"flight of seed {seed}: {exc}") from None
     own = mission.name != DEFAULT_MISSION
     case = get_case(None if own and cfg.case == "reconstruction" else cfg.case, mission=mission)
     try:
         rec = reconstruct.reconstruct(fl, case, robust=cfg.robust, receivers=receivers_for(case))
-    except Exception as exc:  # noqa: BLE001 - a failed run is recorded, not fatal
+    except EstimationError as exc:    # an estimation failure is a result; anything else stops the run
         return {"seed": seed, "converged": False, "error": f"{exc.__class__.__name__}: {exc}",
                 "seconds": time.perf_counter() - t0}
     tr = truth_comparison(rec)
@@ -74,8 +87,27 @@ def run_one(seed: int, cfg: MonteCarloConfig) -> dict:
             "param_sigma": rec.sigma, "guidance_index": np.array(gi),
             "guidance_cov": rec.p_params[np.ix_(gi, gi)],
             "nees_state": tr["nees_state_end"], "nees_guidance": tr["nees_guidance"],
-            "flagged": np.array(rec.flagged_sources(), dtype=int),
+            "nees_trajectory": tr["nees_trajectory_mean"],
+            "flagged": np.array(rec.flagged_sources(), dtype=int), **_adequacy_record(rec, fl),
             "edited": len(rec.edited), "chi2_per_dof": rec.chi2 / max(rec.dof, 1)}
+
+
+def _adequacy_record(rec, fl) -> dict:
+    """The model-adequacy outcome of one run: p-value of the whole fit, the stations its
+    flags name, and the stations with true tracking errors the estimation model leaves
+    out (so a study can check that a flag names one of them)."""
+    a = getattr(rec, "adequacy", None) or {}
+    flags = a.get("flags", []) if isinstance(a, dict) else []
+    est = {p.id for p in rec.params if not p.neglected}
+    codes = [int(c) for c, v in zip(fl.truth["tracking_code"], fl.truth["tracking_bias"]) if v != 0.0]
+    return {"adequacy_p_value": float(a.get("p_value", np.nan)) if isinstance(a, dict) else np.nan,
+            "adequacy_flag_stations": np.array(sorted({int(f["station"]) for f in flags
+                                                       if f.get("station") is not None}), dtype=int),
+            "adequacy_flags": len(flags),
+            "adequacy_suggest_codes": np.array(sorted({int(f["suggest_code"]) for f in flags
+                                                       if f.get("suggest_code") is not None}), dtype=int),
+            "left_out_codes": np.array(sorted(c for c in codes if c not in est), dtype=int),
+            "left_out_stations": np.array(sorted({c // 100 for c in codes if c not in est}), dtype=int)}
 
 
 def _write(path, cfg: MonteCarloConfig, runs: dict) -> None:
@@ -93,6 +125,7 @@ def _write(path, cfg: MonteCarloConfig, runs: dict) -> None:
             g.attrs["iterations"] = r["iterations"]
             g.attrs["nees_state"] = r["nees_state"]
             g.attrs["nees_guidance"] = r["nees_guidance"]
+            g.attrs["nees_trajectory"] = r["nees_trajectory"]
             g.attrs["edited"] = r["edited"]
             g.attrs["chi2_per_dof"] = r["chi2_per_dof"]
             put(g, "state_error_end", r["state_error_end"], "m, m/s")
@@ -103,6 +136,30 @@ def _write(path, cfg: MonteCarloConfig, runs: dict) -> None:
             put(g, "guidance_index", r["guidance_index"], "-")
             put(g, "guidance_cov", r["guidance_cov"], "SI")
             put(g, "flagged", r["flagged"], "-")
+            if np.isfinite(r["adequacy_p_value"]):
+                g.attrs["adequacy_p_value"] = r["adequacy_p_value"]
+            g.attrs["adequacy_flags"] = r["adequacy_flags"]
+            put(g, "adequacy_flag_stations", r["adequacy_flag_stations"], "-")
+            put(g, "left_out_stations", r["left_out_stations"], "-")
+            put(g, "adequacy_suggest_codes", r["adequacy_suggest_codes"], "-")
+            put(g, "left_out_codes", r["left_out_codes"], "-")
+
+
+def _read_config(f, path) -> MonteCarloConfig:
+    """The configuration a results file was written with (attribute ``config_json``)."""
+    if "config_json" not in f.attrs:
+        raise InputError(f"{path}: file attribute 'config_json' is missing, so the Monte Carlo "
+                         "configuration of these runs is unknown; use another --out (docs/schemas.md, "
+                         "'montecarlo')")
+    try:
+        raw = json.loads(f.attrs["config_json"])
+        known = {fl.name for fl in fields(MonteCarloConfig)}
+        if not isinstance(raw, dict) or set(raw) - known:
+            raise ValueError(f"keys {sorted(set(raw) - known) if isinstance(raw, dict) else raw!r}")
+        return MonteCarloConfig(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in raw.items()})
+    except (ValueError, TypeError) as exc:
+        raise InputError(f"{path}: file attribute 'config_json' is not a Monte Carlo configuration "
+                         f"({exc}); use another --out (docs/schemas.md, 'montecarlo')") from None
 
 
 def read_runs(path) -> tuple[MonteCarloConfig | None, dict]:
@@ -112,8 +169,7 @@ def read_runs(path) -> tuple[MonteCarloConfig | None, dict]:
         return None, {}
     runs = {}
     with open_h5(path, SCHEMA, 1, SCHEMA_VERSION) as f:
-        cfg = MonteCarloConfig(**{k: (tuple(v) if isinstance(v, list) else v)
-                                  for k, v in json.loads(f.attrs["config_json"]).items()})
+        cfg = _read_config(f, path)
         for name, g in f.items():
             where = f"{path}:/{name}"
             seed = attr_number(g, "seed", where, integer=True)
@@ -124,6 +180,15 @@ def read_runs(path) -> tuple[MonteCarloConfig | None, dict]:
                     r[k] = attr_number(g, k, where, integer=True)
                 for k in ("nees_state", "nees_guidance", "chi2_per_dof"):
                     r[k] = attr_number(g, k, where)
+                r["nees_trajectory"] = (attr_number(g, "nees_trajectory", where)
+                                        if "nees_trajectory" in g.attrs else float("nan"))
+                if "adequacy_flags" in g.attrs:
+                    r["adequacy_p_value"] = (attr_number(g, "adequacy_p_value", where)
+                                             if "adequacy_p_value" in g.attrs else float("nan"))
+                    r["adequacy_flags"] = attr_number(g, "adequacy_flags", where, integer=True)
+                    for k in ("adequacy_flag_stations", "left_out_stations", "adequacy_suggest_codes",
+                              "left_out_codes"):
+                        r[k] = read(g, k, None, path=str(path), dtype=int)
                 for k in ("state_error_end", "p_end", "param_id", "param_error", "param_sigma",
                           "guidance_index", "guidance_cov", "flagged"):
                     r[k] = read(g, k, None, path=str(path), dtype=int if k in (
@@ -144,7 +209,6 @@ def run(n_runs: int, out_path, cfg: MonteCarloConfig = MonteCarloConfig(), sched
     out_path = Path(out_path)
     old_cfg, runs = read_runs(out_path)
     if old_cfg is not None and old_cfg != cfg:
-        from ..errors import InputError
         raise InputError(f"{out_path} holds a Monte Carlo with another configuration ({asdict(old_cfg)}); "
                          "use another --out or the same options")
     seeds = [cfg.seed0 + i for i in range(n_runs)]
@@ -158,13 +222,17 @@ def run(n_runs: int, out_path, cfg: MonteCarloConfig = MonteCarloConfig(), sched
             progress.info(f"Dask dashboard: {client.dashboard_link}")
         futures = client.map(run_one, todo, cfg=cfg, pure=False)
         last = time.perf_counter()
-        for fut in progress.bar(as_completed(futures), total=len(futures), label="Monte Carlo"):
-            r = fut.result()
-            runs[r["seed"]] = r
-            if time.perf_counter() - last > save_every_s:
+        try:
+            for fut in progress.bar(as_completed(futures), total=len(futures), label="Monte Carlo"):
+                r = fut.result()      # an error that is not an estimation failure stops the run here
+                runs[r["seed"]] = r
+                if time.perf_counter() - last > save_every_s:
+                    _write(out_path, cfg, runs)
+                    last = time.perf_counter()
+        finally:                      # the finished runs are kept (a rerun resumes)
+            client.cancel(futures)
+            if runs:
                 _write(out_path, cfg, runs)
-                last = time.perf_counter()
-        _write(out_path, cfg, runs)
     return {s: runs[s] for s in seeds}
 
 
@@ -172,7 +240,7 @@ def statistics(runs: dict, top=TOP12, malfunction_source: int | None = None) -> 
     """NEES against chi-square bounds, error / sigma per source, flags."""
     ok = [r for r in runs.values() if r["converged"]]
     n = len(ok)
-    out = {"runs": len(runs), "converged": n}
+    out = {"runs": len(runs), "converged": n, "excluded": _excluded(runs)}
     if n == 0:
         return out
     ns = np.array([r["nees_state"] for r in ok])
@@ -181,6 +249,15 @@ def statistics(runs: dict, top=TOP12, malfunction_source: int | None = None) -> 
     out["nees_state_mean"] = float(ns.mean())
     out["nees_state_interval"] = [float(sps.chi2.ppf(0.025, 6 * n) / n), float(sps.chi2.ppf(0.975, 6 * n) / n)]
     out["nees_state_inside"] = bool(out["nees_state_interval"][0] <= ns.mean() <= out["nees_state_interval"][1])
+    nt = np.array([r.get("nees_trajectory", np.nan) for r in ok])
+    if np.all(np.isfinite(nt)):
+        # each flight's NEES averaged over its epochs (liftoff excluded: known state); epochs
+        # are correlated, so the variance of that mean is at most one epoch's, and the band
+        # of chi^2(6 N) / N is conservative (never narrower than the true one)
+        out["nees_trajectory_mean"] = float(nt.mean())
+        out["nees_trajectory_interval"] = out["nees_state_interval"]
+        out["nees_trajectory_inside"] = bool(out["nees_state_interval"][0] <= nt.mean()
+                                             <= out["nees_state_interval"][1])
     out["nees_guidance_mean"] = float(ng.mean())
     out["nees_guidance_dim"] = int(d_g)
     out["nees_guidance_interval"] = [float(sps.chi2.ppf(0.025, d_g * n) / n),
@@ -203,9 +280,31 @@ def statistics(runs: dict, top=TOP12, malfunction_source: int | None = None) -> 
         out["malfunction_source"] = malfunction_source
         out["malfunction_detection_rate"] = float(det)
         out["other_flags_per_flight"] = float(others)
+    if all("adequacy_flags" in r for r in ok):
+        flagged = [bool(r["adequacy_flags"]) for r in ok]
+        names_left_out = [bool(set(r["adequacy_flag_stations"].tolist()) & set(r["left_out_stations"].tolist()))
+                          for r in ok]
+        out["adequacy_flagged_fraction"] = float(np.mean(flagged))
+        out["adequacy_flag_names_left_out_station_fraction"] = float(np.mean(names_left_out))
+        out["adequacy_flags_per_flight_mean"] = float(np.mean([r["adequacy_flags"] for r in ok]))
+        out["adequacy_suggests_left_out_code_fraction"] = float(np.mean(
+            [bool(set(r["adequacy_suggest_codes"].tolist()) & set(r["left_out_codes"].tolist())) for r in ok]))
     out["seconds_mean"] = float(np.mean([r["seconds"] for r in ok]))
     out["iterations_mean"] = float(np.mean([r["iterations"] for r in ok]))
     return out
+
+
+def _excluded(runs: dict) -> dict:
+    """How many runs the statistics leave out, and why (estimation failures only:
+    any other error stops the Monte Carlo)."""
+    bad = [r for r in runs.values() if not r["converged"]]
+    why = {}
+    for r in bad:
+        cls = str(r.get("error", "not converged")).split(":", 1)[0]
+        why[cls] = why.get(cls, 0) + 1
+    return {"count": len(bad), "seeds": sorted(int(r["seed"]) for r in bad), "reasons": why,
+            "rule": "runs whose reconstruction failed (an estimation error: no convergence, an "
+                    "ill-posed system) are left out of every statistic below"}
 
 
 def figures(runs: dict, out_dir, top=TOP12):
