@@ -190,7 +190,17 @@ def test_shares_are_a_partition_of_the_information(gnss):
     form = information.build(ls)
     sh = information.shares(form)
     assert np.all(sh >= 0)
-    assert np.allclose(sh.sum(axis=0), 1.0, atol=1e-12)
+    p = form.covariance()
+    col = sh.sum(axis=0)
+    informed = col > 0
+    assert np.allclose(col[informed], 1.0, atol=1e-12)
+    # a component the data do not inform has no shares (not noise / noise): gnss-ascent's
+    # accelerometer scale factors 7, 8, 9 keep their prior (separability: unobservable)
+    uninformed = {form.names[i] for i in np.flatnonzero(~informed)}
+    assert {"7", "8", "9"} <= uninformed, uninformed
+    data_part = sum(np.diag(p @ form.group_info(k) @ p) for k in range(len(form.groups))) / np.diag(p)
+    assert np.all(data_part[~informed] < information.NO_INFORMATION)
+    assert np.all(data_part[informed] >= information.NO_INFORMATION)
     # the exact identity behind them: P = P Lam0 P + sum_k P J_k P
     p = form.covariance()
     total = p @ np.diag(form.lam0) @ p + sum(p @ form.group_info(k) @ p for k in range(len(form.groups)))
@@ -288,6 +298,9 @@ def test_sweep_command_both_estimators_and_rerun(tmp_path, capsys):
         assert float(v["max_rel_sigma_diff_vs_rerun"]) < TOL
     assert cli.main(["sweep", "--source", "17", "--k", "0,1", "--out", str(tmp_path)]) == 2
     assert "--k" in capsys.readouterr().err
+    # an empty element is a typo, not "skip": refused, nothing run
+    assert cli.main(["sweep", "--source", "17", "--k", "1,,2", "--out", str(tmp_path / "e")]) == 2
+    assert "--k" in capsys.readouterr().err and not (tmp_path / "e").exists()
 
 
 def test_covariance_commands_take_mission(tmp_path, capsys):

@@ -92,13 +92,15 @@ def _markdown(mission, ls, share, groups, loo) -> str:
     md = [f"# Mission {mission.name}: information shares and leave-one-out", "",
           "Information share of each tracker and observable in each parameter: "
           "(P J_k P)_ii / sum_k (P J_k P)_ii from the information form "
-          "(docs/design.md, \"Information shares\"); rows sum to 1.", "",
+          "(docs/design.md, \"Information shares\"); rows sum to 1; '-': the tracking carries no "
+          "information on the parameter (its posterior is its prior).", "",
           "| parameter | name | " + " | ".join(labels) + " |",
           "|---|---|" + "---:|" * len(labels)]
     n_x0 = share.shape[1] - len(ls.params)
     for i, par in enumerate(ls.params):
-        md.append(f"| {par.label} | {par.name} | "
-                  + " | ".join(f"{share[k, n_x0 + i]:.3f}" for k in range(len(labels))) + " |")
+        col = share[:, n_x0 + i]
+        cells = [f"{v:.3f}" for v in col] if col.sum() > 0 else ["-"] * len(labels)
+        md.append(f"| {par.label} | {par.name} | " + " | ".join(cells) + " |")
     md += ["", "Leave-one-out: the final uncertainty with trackers or kinds of tracking removed "
            "(the information form without their terms, not a re-run).", "",
            "| scenario | RMSP end (m) | RMSV end (m/s) |", "|---|---:|---:|"]

@@ -129,7 +129,8 @@ def model_adequacy(rec) -> dict:
             "chi2_reduction")
     return {"p_value": a["p_value"], "false_alarm_rate": a["false_alarm_rate"], "tests": a["tests"],
             "per_test_level": a["per_test_level"], "correction": a["correction"], "chi2": a["chi2"],
-            "dof": a["dof"], "whitening": "residual / radar sigma of each used measurement",
+            "dof": a["dof"], "whitening": ("residual / sigma of each used radar measurement; each GNSS fix's 3 "
+                         "residuals multiplied by L^-1 of its covariance L L^T"),
             "flags": [{k: f.get(k) for k in keep} for f in a["flags"]]}
 
 

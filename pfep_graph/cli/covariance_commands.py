@@ -320,7 +320,7 @@ def add_sweep(subs):
 
 def _ks(text: str) -> list:
     try:
-        ks = [float(x) for x in text.split(",") if x.strip()]
+        ks = [float(x) for x in text.split(",")]
     except ValueError:
         raise InputError(f"--k {text!r}: give positive numbers separated by commas, e.g. "
                          "0.1,1,10") from None

@@ -175,7 +175,7 @@ def cmd_reconstruct(args, progress):
            f"{s['flagged_sources'] or 'none'}")
     if "position_error_end_m" in s:
         msg += (f"; against the truth: position {s['position_error_end_m']:.1f} m, velocity "
-                f"{s['velocity_error_end_m_s']:.3f} m/s, NEES {s['nees_state_end']:.2f}")
+                f"{s['velocity_error_end_m_s']:.3f} m/s, NEES of the final state {s['nees_state_end']:.2f} (6 dof)")
     print(msg + f"; results in {args.out}")
     if not args.quiet:
         for line in model_listing(rec):

@@ -128,16 +128,23 @@ def build(ls: LinearSystem, tracker_id=None) -> InformationForm:
                            groups=groups, n_x0=n_x0)
 
 
+NO_INFORMATION = 1e-6      # data's share of a component's posterior variance below which it has none
+
+
 def shares(form: InformationForm) -> np.ndarray:
-    """Information share (G, n_theta) of each group in each theta component (columns sum to
-    1 where the observations carry any information, else 0)."""
+    """Information share (G, n_theta) of each group in each theta component.
+
+    Columns sum to 1 where the observations carry information, and are 0 where the data's
+    part of the posterior variance, sum_k (P J_k P)_ii / P_ii, is below :data:`NO_INFORMATION`
+    (the posterior equals the prior: a share there would be noise divided by noise)."""
     p = form.covariance()
     out = np.zeros((len(form.groups), p.shape[0]))
     for k in range(len(form.groups)):
         a = form.rows[form.group == k] @ p          # (m_k, n): rows of a_m P
         out[k] = np.sum(a * a, axis=0)              # diag(P J_k P)
     tot = out.sum(axis=0)
-    return np.divide(out, tot, out=np.zeros_like(out), where=tot > 0)
+    informed = tot > NO_INFORMATION * np.diag(p)
+    return np.divide(out, tot, out=np.zeros_like(out), where=informed)
 
 
 def consider_covariance(ls: LinearSystem, tracker_id=None) -> np.ndarray:
