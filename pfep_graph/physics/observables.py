@@ -193,6 +193,15 @@ class Observation:
     g_clock: np.ndarray
 
 
+def _times_and_states(t_s, x_li):
+    """``t_s`` as (M,) and ``x_li`` as (M, 6), checked once at the public entries."""
+    t = np.atleast_1d(np.asarray(t_s, dtype=float))
+    x = np.atleast_2d(np.asarray(x_li, dtype=float))
+    if x.shape != (t.size, 6):
+        raise ValueError(f"x_li must have shape ({t.size}, 6) to match t_s, got {x.shape}")
+    return t, x
+
+
 def _vehicle_ecef(t, x, frame: LaunchFrame, ecef_R_li=None):
     """``ecef_R_li`` (M, 3, 3), the vehicle's ECEF position and Earth-relative
     velocity (M, 3) from the launch-inertial state x (M, 6) at times t."""
@@ -344,11 +353,8 @@ def observe(kind: str, t_s, x_li, site: Site, frame: LaunchFrame, loc_err_m=None
     if kind not in KINDS:
         raise ValueError(f"unknown observable {kind!r}; choose one of {', '.join((*KINDS, *FIX_KINDS))}")
     _, base, is_rate = KINDS[kind]
-    t = np.atleast_1d(np.asarray(t_s, dtype=float))
-    x = np.atleast_2d(np.asarray(x_li, dtype=float))
+    t, x = _times_and_states(t_s, x_li)
     m = t.size
-    if x.shape != (m, 6):
-        raise ValueError(f"x_li must have shape ({m}, 6) to match t_s, got {x.shape}")
     ecef_R_li, r_e, v_e = _vehicle_ecef(t, x, frame, ecef_R_li)
     lat_t, lon_t, h_t, m_rad, n_rad = _true_site(site, loc_err_m, m)
     r_s = geodetic_to_ecef(lat_t, lon_t, h_t)                 # (M,3)
@@ -438,11 +444,8 @@ def observe_fix(kind: str, t_s, x_li, frame: LaunchFrame, bias=None, clock_s=Non
     """
     if kind not in FIX_KINDS:
         raise ValueError(f"unknown GNSS fix kind {kind!r}; choose one of {', '.join(FIX_KINDS)}")
-    t = np.atleast_1d(np.asarray(t_s, dtype=float))
-    x = np.atleast_2d(np.asarray(x_li, dtype=float))
+    t, x = _times_and_states(t_s, x_li)
     m = t.size
-    if x.shape != (m, 6):
-        raise ValueError(f"x_li must have shape ({m}, 6) to match t_s, got {x.shape}")
     rot, r_e, v_e = _vehicle_ecef(t, x, frame, ecef_R_li)
     w = OMEGA_EI_RAD_S
     wx = np.array([[0.0, -w[2], 0.0], [w[2], 0.0, 0.0], [0.0, 0.0, 0.0]])
