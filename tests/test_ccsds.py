@@ -46,9 +46,10 @@ T_TOL_S = 0.5 * US + 1e-9            # time tags written to 1 us: rounding <= 0.
 # r = 31640097.91796875 m, an exact half-way case, came back 0.253 um off)
 RANGE_TOL_M = 0.25 * UM + 2e-8
 ANGLE_TOL_RAD = 0.5e-9 * DEG + 1e-13  # angles written to 1e-9 deg: rounding <= 0.5e-9 deg
-RATE_TOL_M_S = 0.5e-9 + 1e-12        # range rate written to 1e-12 km/s = 1 nm/s
+RATE_TOL_M_S = 0.5e-9 + 1e-11        # range rate written to 1e-12 km/s = 1 nm/s; + km->m float noise
+                                     # (a few ulp of 2e4 m/s = 3.6e-12 each; 5.02e-10 was seen)
 POS_TOL_M = 0.5 * UM + 1e-9          # OEM position written to 1e-9 km = 1 um
-VEL_TOL_M_S = 0.5e-9 + 1e-12         # OEM velocity written to 1e-12 km/s = 1 nm/s
+VEL_TOL_M_S = 0.5e-9 + 1e-11         # OEM velocity written to 1e-12 km/s = 1 nm/s; + km->m float noise
 COV_RTOL = 1e-14                     # 16 significant digits (5e-16) and two scalings by 1e6
 
 
