@@ -354,6 +354,35 @@ def _tdm_import_bad_flight(tmp_path, good):
     return Call(["tdm-import", str(p), str(good.tdm), "--out", str(out)], out, (p.name, "/telemetry"))
 
 
+def _tdm_import_no_epoch0(tmp_path, good):
+    """A flight without epoch0_utc and a --epoch0 an hour late: the TDM's records fall outside
+    the telemetry, named as such (not as a snapping problem)."""
+    p = _flight(tmp_path, good, lambda f: f.attrs.__delitem__("epoch0_utc"))
+    out = tmp_path / "new.h5"
+    return Call(["tdm-import", str(p), str(good.tdm), "--out", str(out), "--epoch0", "1972-12-07T06:33:00Z"],
+                out, (good.tdm.name, "--epoch0", "outside the telemetry"))
+
+
+def _epoch0_conflict(command: str, data: str | None = None):
+    """A case: ``command`` on a flight with its own epoch0_utc and a --epoch0 one second
+    later (a shift the snapping checks cannot see at 1 Hz): refused naming the flight file,
+    --epoch0 and the flight's epoch0_utc."""
+    def make(tmp_path, good):
+        p = _flight(tmp_path, good)
+        args = [command, str(p)]
+        if data == "{tdm}":
+            args.append(str(good.tdm))
+        elif data == "{csv}":
+            c = tmp_path / "fixes.csv"
+            c.write_text("t_s,receiver,kind,x,y,z,cov_xx,cov_xy,cov_xz,cov_yy,cov_yz,cov_zz\n")
+            args.append(str(c))
+        out = tmp_path / ("rec" if command == "reconstruct" else "out.tdm" if command == "tdm-export"
+                          else "new.h5")
+        return Call(args + ["--out", str(out), "--epoch0", "1972-12-07T05:33:01Z"], out,
+                    (p.name, "--epoch0 1972-12-07T05:33:01Z", "epoch0_utc"))
+    return make
+
+
 INTERCHANGE_CASES = [
     pytest.param(_tdm_export_bad_flight, id="tdm-export-nan-flight"),
     pytest.param(_argv(["tdm-export", "{good}", "--out", "{out}", "--epoch0", "yesterday"], "x.tdm",
@@ -379,8 +408,11 @@ INTERCHANGE_CASES = [
                              "{tdm}", "--snap"), id="tdm-record-off-telemetry-grid"),
     pytest.param(_tdm_import(None, None, "--epoch0", "yesterday", extra=("--epoch0", "yesterday"),
                              keep_out=True), id="tdm-import-bad-epoch0"),
-    pytest.param(_tdm_import(None, None, "{tdm}", "--epoch0",
-                             extra=("--epoch0", "1972-12-07T06:33:00Z")), id="tdm-import-epoch0-hour-late"),
+    pytest.param(_tdm_import_no_epoch0, id="tdm-import-epoch0-hour-late"),
+    pytest.param(_epoch0_conflict("tdm-import", "{tdm}"), id="tdm-import-epoch0-not-the-flights"),
+    pytest.param(_epoch0_conflict("gnss-import", "{csv}"), id="gnss-import-epoch0-not-the-flights"),
+    pytest.param(_epoch0_conflict("tdm-export"), id="tdm-export-epoch0-not-the-flights"),
+    pytest.param(_epoch0_conflict("reconstruct"), id="reconstruct-epoch0-not-the-flights"),
     pytest.param(_tdm_import(None, None, "--station", "12", extra=("--station", "CAPE_KENNEDY_FPS-16=12")),
                  id="tdm-import-station-12"),
     pytest.param(_tdm_import(None, None, "--station", "MILA", extra=("--station", "MILA")),

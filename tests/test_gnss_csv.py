@@ -59,6 +59,44 @@ def _hand_written(f, path, rows=None):
                                                    v[2], v[1], v[0]))])
 
 
+def _without_epoch0(src, dst):
+    import shutil
+
+    import h5py
+    shutil.copy(src, dst)
+    with h5py.File(dst, "r+") as h:
+        del h.attrs["epoch0_utc"]
+    return dst
+
+
+def test_epoch0_given_is_kept_and_a_conflicting_one_refused(sim, tmp_path, capsys):
+    """A flight without epoch0_utc: `gnss-import --epoch0` converts the utc tags with it and
+    writes it into the new flight (so that its exports and OEM use the same liftoff). A flight
+    with its own epoch0_utc refuses another instant one whole second later (which the snapping
+    check cannot see at 1 Hz: every fix would land on the wrong sample), naming the flight."""
+    f, p = sim
+    c = tmp_path / "hand.csv"
+    _hand_written(f, c)
+    bare = _without_epoch0(p, tmp_path / "bare.h5")
+    assert "epoch0_utc" not in flight.read_file(bare).attrs
+    out = tmp_path / "back.h5"
+    assert cli.main(["gnss-import", str(bare), str(c), "--out", str(out), "--epoch0",
+                     "1972-12-07T05:33:00Z", "--quiet"]) == 0
+    b = flight.read_file(out)
+    assert b.attrs["epoch0_utc"] == "1972-12-07T05:33:00Z"
+    np.testing.assert_array_equal(b.gnss.t_s, f.gnss.t_s)
+    capsys.readouterr()
+    bad = tmp_path / "shifted.h5"
+    rc = cli.main(["gnss-import", str(p), str(c), "--out", str(bad), "--epoch0", "1972-12-07T05:33:01Z",
+                   "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and not bad.exists() and len(err) == 1
+    assert p.name in err[0] and "--epoch0 1972-12-07T05:33:01Z" in err[0] and "epoch0_utc" in err[0]
+    # the same instant written differently is the flight's own: accepted
+    assert cli.main(["gnss-import", str(p), str(c), "--out", str(bad), "--epoch0",
+                     "1972-12-07T05:33:00.000Z", "--quiet"]) == 0
+
+
 def test_hand_written_csv_with_utc(sim, tmp_path):
     """An independently written CSV (utc tags to 1 us, columns reordered) reads to the same
     fixes; times snap to the telemetry samples."""

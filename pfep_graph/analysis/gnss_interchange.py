@@ -89,6 +89,8 @@ def flight_with_gnss(flight: Flight, csv_path, epoch0_utc: str | None = None,
     for r, n in num.items():
         receivers.setdefault(n, (r, r))
     attrs = dict(flight.attrs)
+    if epoch0_utc is not None:        # the UTC of liftoff the fixes were converted with
+        attrs["epoch0_utc"] = epoch0_utc
     attrs["description"] = (attrs.get("description", "") + f"; GNSS fixes from {csv_path}").strip("; ")
     return replace(flight, gnss=GnssFixes(t[order], rcv[order], np.array(kind)[order], val[order],
                                           cov[order]),

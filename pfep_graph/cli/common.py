@@ -133,6 +133,27 @@ def epoch0_arg(text: str | None, option: str = "--epoch0") -> str | None:
     return None if text is None else check_epoch0(text, option)
 
 
+def liftoff_utc(given: str | None, fl, flight_path, required: bool = False) -> str | None:
+    """The UTC of liftoff for a command on flight ``fl`` (read from ``flight_path``):
+    ``--epoch0`` (``given``) or the flight's own ``epoch0_utc``. A ``--epoch0`` naming
+    another instant than the flight's own is refused: the flight's times count from
+    its own liftoff, so data converted with the other would shift silently (by a
+    whole number of telemetry steps, the snapping check would not see it). With
+    ``required``, a flight without either is refused naming the file."""
+    from ..data.ccsds.kvn import _epoch0
+    own = fl.attrs.get("epoch0_utc") or None
+    if given is not None:
+        epoch0_arg(given)
+        if own is not None and _epoch0(given) != _epoch0(own):
+            raise InputError(f"{flight_path}: --epoch0 {given} is not the flight's own epoch0_utc {own} "
+                             "(its times count from that liftoff); leave out --epoch0, or give the "
+                             "same instant")
+        return given
+    if own is None and required:
+        raise InputError(f"{flight_path} has no epoch0_utc attribute: give --epoch0 (UTC of liftoff)")
+    return own
+
+
 def malfunction(text: str | None):
     """--malfunction SOURCE:FACTOR as (program, factor), or None."""
     if not text:

@@ -17,6 +17,7 @@ from .common import (
     check_malfunction_source,
     check_workers,
     epoch0_arg,
+    liftoff_utc,
     malfunction,
     out_file,
     out_folder,
@@ -156,6 +157,7 @@ def cmd_reconstruct(args, progress):
         if v is not None and not (v.strip() and v.isprintable() and v.isascii()):
             raise InputError(f"{opt} {v!r}: give printable ASCII text (it becomes a line of the OEM)")
     fl = flight.read_file(args.flight)
+    epoch0 = liftoff_utc(args.epoch0, fl, args.flight)
     from ..model.cases import receivers_for
     from ..model.mission import DEFAULT_MISSION, flight_for_mission, get_mission
     mission = get_mission(args.mission)
@@ -167,7 +169,7 @@ def cmd_reconstruct(args, progress):
                                   edit_sigma=args.edit_sigma if args.edit_sigma > 0 else None,
                                   progress=progress, false_alarm_rate=args.false_alarm_rate,
                                   receivers=receivers_for(case))
-    s = reconstruction_outputs(rec, args.out, args.epoch0, object_name=args.object_name,
+    s = reconstruction_outputs(rec, args.out, epoch0, object_name=args.object_name,
                                object_id=args.object_id)
     msg = (f"converged in {s['iterations']} iterations; chi2/dof {s['chi2_per_dof']:.3f}; "
            f"RMSP {s['rmsp_end_m']:.1f} m at the end ({sigma_tag(s['sigma_convention'])}); {s['edited']} "

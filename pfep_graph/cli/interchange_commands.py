@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import InputError
-from .common import EXIT_OK, out_file, sub
+from .common import EXIT_OK, liftoff_utc, out_file, sub
 
 
 # --- tdm-import --------------------------------------------------------------------------
@@ -47,9 +47,7 @@ def cmd_tdm_import(args, progress):
 
     out_file(args.out)
     fl = flight.read_file(args.flight)
-    epoch0 = args.epoch0 or fl.attrs.get("epoch0_utc")
-    if not epoch0:
-        raise InputError(f"{args.flight} has no epoch0_utc attribute: give --epoch0 (UTC of liftoff)")
+    epoch0 = liftoff_utc(args.epoch0, fl, args.flight, required=True)
     extra = {}
     for item in args.station:
         name, eq, what = item.rpartition("=")
@@ -105,7 +103,8 @@ def cmd_tdm_export(args, progress):
 
     out_file(args.out)
     fl = flight.read_file(args.flight)
-    tdm_interchange.flight_to_tdm(fl, args.out, args.epoch0, args.spacecraft)
+    epoch0 = liftoff_utc(args.epoch0, fl, args.flight, required=True)
+    tdm_interchange.flight_to_tdm(fl, args.out, epoch0, args.spacecraft)
     print(f"wrote {args.out}: {fl.n_obs} radar measurements")
     return EXIT_OK
 
@@ -134,10 +133,7 @@ def cmd_gnss_import(args, progress):
 
     out_file(args.out)
     fl = flight.read_file(args.flight)
-    epoch0 = args.epoch0 or fl.attrs.get("epoch0_utc")
-    if args.epoch0 is not None:
-        from ..data.ccsds import check_epoch0
-        check_epoch0(args.epoch0, "--epoch0")
+    epoch0 = liftoff_utc(args.epoch0, fl, args.flight)
     new = gnss_interchange.flight_with_gnss(fl, args.csv, epoch0, args.snap, args.append)
     flight.write(new, args.out)
     print(f"wrote {args.out}: {new.n_fixes} GNSS fixes from {len(new.receivers)} receiver(s) "
