@@ -16,8 +16,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg.lapack import dgetrf as _GETRF
-from scipy.linalg.lapack import dgetri as _GETRI
+from scipy.linalg.blas import dgemm as _GEMM
+from scipy.linalg.blas import dsyrk as _SYRK
+from scipy.linalg.blas import dtrsm as _TRSM
 from scipy.linalg.lapack import dpotrf as _POTRF
 from scipy.linalg.lapack import dtpqrt as _TPQRT
 from scipy.linalg.lapack import dtrtri as _TRTRI
@@ -113,30 +114,39 @@ def _filtered_potter(cs: ChainSystem, outs) -> Filtered:
 def _potter_pass(rows, bounds: list, lk, sub, u, outs):
     """The forward pass: y_k = L_k U_k (K+1, 6, nz) with L_k = ``lk[k]`` on
     the rows ``sub`` of U, diag(U_k U_k^T) (K+1, nz) and U_k at the epochs
-    in ``outs``. Each U_k is written into the ring's next slot (the
-    products read the previous one)."""
+    in ``outs``.
+
+    U is kept as U^T in Fortran order (the same memory as U in C order) so
+    that every product of the update is one BLAS call on contiguous
+    operands, without copies: V = U^T J^T (numpy's product reads the
+    strided rows in place), S = V^T V + I (``dsyrk``), its Cholesky L,
+    X^T = V (L + I)^-T L^-1 (two ``dtrsm``), U^T -= X^T (U V)^T (``dgemm``
+    in place). Each U_k is copied into the ring's next slot."""
     k_ep, nz = lk.shape[0], u.shape[0]
     ring = np.empty((_RING, nz, nz))
     y = np.empty((k_ep, 6, nz))
     var_z = np.empty((k_ep, nz))
     roots = {}
+    m_max = max(max(b - a for a, b in zip(bounds[:-1], bounds[1:])), 1)
+    ut = np.array(u.T, order="F")                      # U^T, Fortran order
+    u = ut.T                                           # U, C order (a view)
+    vbuf = np.empty((m_max, nz))
+    eyes = [np.eye(m, order="F") for m in range(m_max + 1)]
+    gemm, syrk, trsm, potrf, matmul = _GEMM, _SYRK, _TRSM, _POTRF, np.matmul
     start = j = 0
     for k in range(k_ep):
         a, b = bounds[k], bounds[k + 1]
         if b > a:
-            vt = rows[a:b] @ u                         # V^T, (m, nz)
-            s = vt @ vt.T
-            s.flat[::b - a + 1] += 1.0
-            chol, info = _POTRF(s, lower=1)
+            v = matmul(rows[a:b], u, out=vbuf[:b - a]).T            # V (nz, m), Fortran order
+            eye = eyes[b - a]
+            chol, info = potrf(syrk(1.0, v, beta=1.0, c=eye, trans=1, lower=1), lower=1, overwrite_a=1)
             if info != 0:
                 raise IllPosedError(f"innovation covariance at epoch {k} is not positive definite")
-            s += chol.T                                # S + L^T = (L + I) L^T
-            lu, piv, info = _GETRF(s, overwrite_a=1)
-            x = _GETRI(lu, piv, overwrite_lu=1)[0] @ vt
-            u = np.subtract(u, (u @ vt.T) @ x, out=ring[j])
-        else:
-            ring[j] = u
-            u = ring[j]
+            uv = gemm(1.0, ut, v, trans_a=1)                         # U V (nz, m)
+            xt = trsm(1.0, chol + eye, v, side=1, lower=1, trans_a=1)  # V (L + I)^-T
+            xt = trsm(1.0, chol, xt, side=1, lower=1, overwrite_b=1)   # X^T
+            gemm(-1.0, xt, uv, trans_b=1, beta=1.0, c=ut, overwrite_c=1)
+        ring[j] = u
         if k in outs:
             roots[k] = u.copy()
         j += 1
