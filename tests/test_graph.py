@@ -262,7 +262,7 @@ def test_filtered_history_equals_filter_every_named_case(nom, name):
     every epoch, straight from the linear system) equals the sequential
     filter's sigma of every state component and parameter at every epoch,
     and its joint at the final epoch, to 1e-9 (docs/design.md; measured
-    1e-14 .. 2.9e-10, the largest on random_only and tracking_1000x_better)."""
+    7e-15 .. 1.5e-10, the largest on random_only and tracking_1000x_better)."""
     ls = linearize.build(get_case(name), nom)
     res = sequential.run(ls)
     filt = graph.filtered_covariance(ls)

@@ -69,7 +69,9 @@ class ChainSystem:
     x_0 = b0. Bias priors on the estimated components: ``prior_sigma``
     (n_be,), right-hand side ``prior_rhs`` (n_be,). Observations (sorted by
     epoch): ``obs_epoch`` (M,), whitened ``obs_h`` (M, 6), ``obs_g`` (M,
-    n_b) and ``obs_rhs`` (M,).
+    n_b) and ``obs_rhs`` (M,); optionally ``obs_slots`` (M, s), the B-space
+    columns where a row of ``obs_g`` may be nonzero (-1: none), which the
+    filtered history uses to find the blocks of B that no row ties together.
     """
 
     n_epochs: int
@@ -89,6 +91,7 @@ class ChainSystem:
     obs_g: np.ndarray
     obs_rhs: np.ndarray
     labels: tuple = ()           # name of each B-space component (for errors)
+    obs_slots: np.ndarray | None = None   # (M, s) B-space column of each row's bias slots (-1: none)
     cache: dict = field(default_factory=dict, repr=False)
 
     @property

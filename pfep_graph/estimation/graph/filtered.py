@@ -5,7 +5,8 @@ real-time filter's covariance, in one forward pass over the arrays of
 :class:`.chain.ChainSystem` (linear in the number of epochs):
 
 * exact dynamics, nothing neglected: a square-root covariance (Potter)
-  update of z = (x_0, biases) by each epoch's condensed rows;
+  update of z = (x_0, biases) by each epoch's condensed rows, on the
+  blocks of z the data touch (:mod:`.filtered_potter`);
 * exact dynamics with neglected components: a square-root information
   update (LAPACK's triangular-pentagonal QR) and the consider terms;
 * noisy dynamics: the forward square-root information filter on
@@ -16,16 +17,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg.blas import dgemm as _GEMM
-from scipy.linalg.blas import dsyrk as _SYRK
-from scipy.linalg.blas import dtrsm as _TRSM
-from scipy.linalg.lapack import dpotrf as _POTRF
 from scipy.linalg.lapack import dtpqrt as _TPQRT
 from scipy.linalg.lapack import dtrtri as _TRTRI
 from scipy.linalg.lapack import dtrtrs as _TRTRS
 
 from ...errors import IllPosedError
 from .chain import _RANK_TOL, ChainSystem, _bias_prior_rows, _check_rank, _condensed, _triangular
+from .filtered_potter import potter_history
 
 
 @dataclass
@@ -67,109 +65,59 @@ def filtered_history(cs: ChainSystem, outputs=()) -> Filtered:
     return _filtered_noisy(cs, outs)
 
 
-_RING = 8     # epochs whose square roots are kept for one batched read-out (8 x 60 x 60: in L2)
-
-
 def _filtered_potter(cs: ChainSystem, outs) -> Filtered:
-    """With exact dynamics and no neglected component: a square-root
-    covariance update of z = (x_0, B) per epoch (Potter's form for a block
-    of whitened rows J: V = U^T J^T, L L^T = V^T V + I,
-    U <- U - (U V) L^-T (L + I)^-1 V^T, so that U U^T = P - P J^T S^-1 J P),
-    then x_k = L_k z. The same covariances as the square-root information
-    update (measured 1e-13 on the named cases) with matrix products
-    instead of a QR and a triangular inverse per epoch.
+    """With exact dynamics and no neglected component: Potter's square-root
+    covariance update of z = (x_0, B) by each epoch's condensed rows, on the
+    blocks of z the data touch (:mod:`.filtered_potter`), then x_k = L_k z.
+    The same covariances as the square-root information update of
+    :func:`_filtered_noise_free` with matrix products instead of a QR and a
+    triangular inverse per epoch.
 
-    Speed (the update is a few 54 x 16 x 54 products an epoch, where call
-    overhead weighs as much as the arithmetic): (S + L^T)^-1 = L^-T (L + I)^-1
-    as an explicit 16 x 16 inverse by LU (a solve with the 54 right-hand
-    sides took three times as long, measured), and the read-out (x_k = L_k U,
-    the bias variances) batched over a ring of :data:`_RING` epochs' square
-    roots. (Restricting each update to the leading block of z touched so far,
-    in an order of first use, saved less than the permutation cost at 10 Hz.)"""
-    k_ep = cs.n_epochs
+    History of its speed (one BLAS thread, nominal case, per epoch of ~16
+    rows): the update on all of z took 39 us with a solve of (S + L^T) X =
+    V^T (LAPACK's ``dgesv`` slow on this shape), 27-30 us with an explicit
+    16 x 16 inverse by LU and the read-out batched over a ring of epochs,
+    22-24 us with every product a direct BLAS call on U^T in Fortran order;
+    restricted to the active blocks (39 of the 54 unknowns on average), see
+    :mod:`.filtered_potter`. Tried and dropped: each update on the leading
+    block of z touched so far, in an order of first use (the permutation
+    of all rows cost more than it saved at 10 Hz); two epochs per update
+    with the first one's covariance read out as a difference (cancellation
+    when one epoch's data shrink a variance by orders of magnitude), or as
+    a second product from the leading block of the pair's Cholesky (more
+    flops than the calls it saves: 0.96 of the one-epoch update); a
+    square-root information update of the active triangle (LAPACK's
+    ``dtpqrt`` takes 15 us for 39 columns and 15 rows, more than the whole
+    Potter update); the local blocks eliminated in information form,
+    vectorised over epochs (numpy's batched 5 x 5 inverses and solves
+    alone cost more than the pass)."""
     nb = cs.n_b
     ob = 6 if cs.x0_free else 0
     nz = ob + nb
     ng = cs.g_cols.size
     m, stack = _condensed(cs)
-    rows = stack[nz:, :nz]                             # a strided view: BLAS reads it in place
+    rows = stack[nz:, :nz]                             # a strided view
     lk = m[:, :, (0 if cs.x0_free else 6):6 + ng]      # L_k on the columns ``sub`` of z
-    sub = np.concatenate([np.arange(ob), ob + cs.g_cols])
-    u = np.zeros((nz, nz))
+    sub = np.concatenate([np.arange(ob), ob + cs.g_cols]).astype(int)
+    sigma_z = np.zeros(nz)
+    sigma_z[ob:] = cs.prior_sigma
+    u_g = np.zeros((sub.size, sub.size))
     if cs.x0_free:
-        u[:6, :6] = np.linalg.inv(cs.w0)          # a square root of P0 (W0 = its inverse)
-    i = np.arange(nb)
-    u[ob + i, ob + i] = cs.prior_sigma
-    y, var_z, roots = _potter_pass(rows, cs.epoch_bounds().tolist(), lk, sub, u, outs)
-    var_b = var_z[:, ob:]
-    p_x = y @ np.swapaxes(y, 1, 2)                     # (L_k U)(L_k U)^T, exactly symmetric
+        u_g[:6, :6] = np.linalg.inv(cs.w0)             # a square root of P0 (W0 = its inverse)
+    u_g[np.arange(ob, sub.size), np.arange(ob, sub.size)] = sigma_z[sub[ob:]]
+    p_x, var_z, pz = potter_history(cs, rows, lk, sub, u_g, sigma_z, outs)
     joint = {}
-    for k, r in roots.items():
+    for k, p in pz.items():
         lz = np.zeros((6, nz))
         lz[:, sub] = lk[k]
-        joint[k] = _potter_joint(r, lz, y[k], ob, nb)
-    return Filtered(p_x, var_b, joint)
-
-
-def _potter_pass(rows, bounds: list, lk, sub, u, outs):
-    """The forward pass: y_k = L_k U_k (K+1, 6, nz) with L_k = ``lk[k]`` on
-    the rows ``sub`` of U, diag(U_k U_k^T) (K+1, nz) and U_k at the epochs
-    in ``outs``.
-
-    U is kept as U^T in Fortran order (the same memory as U in C order) so
-    that every product of the update is one BLAS call on contiguous
-    operands, without copies: V = U^T J^T (numpy's product reads the
-    strided rows in place), S = V^T V + I (``dsyrk``), its Cholesky L,
-    X^T = V (L + I)^-T L^-1 (two ``dtrsm``), U^T -= X^T (U V)^T (``dgemm``
-    in place). Each U_k is copied into the ring's next slot."""
-    k_ep, nz = lk.shape[0], u.shape[0]
-    ring = np.empty((_RING, nz, nz))
-    y = np.empty((k_ep, 6, nz))
-    var_z = np.empty((k_ep, nz))
-    roots = {}
-    m_max = max(max(b - a for a, b in zip(bounds[:-1], bounds[1:])), 1)
-    ut = np.array(u.T, order="F")                      # U^T, Fortran order
-    u = ut.T                                           # U, C order (a view)
-    vbuf = np.empty((m_max, nz))
-    eyes = [np.eye(m, order="F") for m in range(m_max + 1)]
-    gemm, syrk, trsm, potrf, matmul = _GEMM, _SYRK, _TRSM, _POTRF, np.matmul
-    start = j = 0
-    for k in range(k_ep):
-        a, b = bounds[k], bounds[k + 1]
-        if b > a:
-            v = matmul(rows[a:b], u, out=vbuf[:b - a]).T            # V (nz, m), Fortran order
-            eye = eyes[b - a]
-            chol, info = potrf(syrk(1.0, v, beta=1.0, c=eye, trans=1, lower=1), lower=1, overwrite_a=1)
-            if info != 0:
-                raise IllPosedError(f"innovation covariance at epoch {k} is not positive definite")
-            uv = gemm(1.0, ut, v, trans_a=1)                         # U V (nz, m)
-            xt = trsm(1.0, chol + eye, v, side=1, lower=1, trans_a=1)  # V (L + I)^-T
-            xt = trsm(1.0, chol, xt, side=1, lower=1, overwrite_b=1)   # X^T
-            gemm(-1.0, xt, uv, trans_b=1, beta=1.0, c=ut, overwrite_c=1)
-        ring[j] = u
-        if k in outs:
-            roots[k] = u.copy()
-        j += 1
-        if j == _RING or k == k_ep - 1:                # read out the ring
-            blk = ring[:j]
-            np.matmul(lk[start:k + 1], blk[:, sub], out=y[start:k + 1])
-            var_z[start:k + 1] = np.einsum("kij,kij->ki", blk, blk)
-            start, j = k + 1, 0
-    return y, var_z, roots
-
-
-def _potter_joint(u, lz, y, ob: int, nb: int):
-    """Joint covariance over [x_k | B] from the square root U of (x_0, B)
-    (``y`` = L_k U)."""
-    pz = u @ u.T
-    pz = 0.5 * (pz + pz.T)
-    c = lz @ pz
-    j = np.zeros((6 + nb, 6 + nb))
-    j[:6, :6] = y @ y.T
-    j[:6, 6:] = c[:, ob:]
-    j[6:, :6] = c[:, ob:].T
-    j[6:, 6:] = pz[ob:, ob:]
-    return j
+        c = lz @ p
+        j = np.zeros((6 + nb, 6 + nb))
+        j[:6, :6] = p_x[k]
+        j[:6, 6:] = c[:, ob:]
+        j[6:, :6] = c[:, ob:].T
+        j[6:, 6:] = p[ob:, ob:]
+        joint[k] = j
+    return Filtered(p_x, var_z[:, ob:], joint)
 
 
 def _filtered_noise_free(cs: ChainSystem, outs) -> Filtered:
