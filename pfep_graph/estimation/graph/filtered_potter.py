@@ -42,6 +42,7 @@ from .chain import _triu
 _RING = 16    # epochs whose square roots are kept for one batched read-out (16 x 54 x 54: in L2)
 _GAP = 64     # epochs without a block's rows after which the block is parked
 _MERGE = 16   # epochs within which changes of the active set are made at once
+_CHUNK = 64   # epochs whose rows are gathered at once (64 x 16 rows x 54 x 8 B: in L2)
 
 
 def local_blocks(cs, ob: int):
@@ -183,9 +184,11 @@ def potter_history(cs, rows, lk, sub, u_g, prior_sigma, outs):
             ua = _activate(ua, nl, *parked.pop(b))
             act.append(b)
         seg = _Segment(blocks, act, parked, sub, lk, p_x, nz, (k0, k1))
-        jseg = rows[bounds[k0]:bounds[k1]][:, seg.cols]           # a C-ordered copy
-        rb = (bounds[k0:k1 + 1] - bounds[k0]).tolist()
-        ua = _potter_segment(jseg, rb, ua, seg, eyes, outs, pz)
+        for c0 in range(k0, k1, _CHUNK):              # rows gathered by chunks (in L2)
+            c1 = min(c0 + _CHUNK, k1)
+            jseg = rows[bounds[c0]:bounds[c1]][:, seg.cols]         # a C-ordered copy
+            rb = (bounds[c0:c1 + 1] - bounds[c0]).tolist()
+            ua = _potter_segment(jseg, rb, ua, seg, c0 - k0, eyes, outs, pz)
         seg.store(var_z)
     return p_x, var_z, pz
 
@@ -244,18 +247,18 @@ class _Segment:
         return pz
 
 
-def _potter_segment(jseg, bounds: list, ua, seg: _Segment, eyes: list, outs, joint):
+def _potter_segment(jseg, bounds: list, ua, seg: _Segment, i0: int, eyes: list, outs, joint):
     """Potter's update of U_a by each epoch's rows (``jseg`` on the segment's
     columns, epoch i's rows at bounds[i]:bounds[i+1]): V = U^T J^T,
     L L^T = V^T V + I, U <- U - (U V) L^-T (L + I)^-1 V^T, so that
     U U^T = P - P J^T S^-1 J P. U is kept as U^T in Fortran order (the same
     memory as U in C order): every product is one BLAS call on contiguous
     operands (``dgemm`` for V, S, U V and the update in place, two
-    ``dtrsm``). Returns U_a after the segment."""
+    ``dtrsm``). Epochs i0.. of the segment; returns U_a after them (C order)."""
     n_ep, n_a = len(bounds) - 1, ua.shape[0]
-    k0 = seg.k0
+    k0 = seg.k0 + i0
     ring = np.empty((_RING, n_a, n_a))
-    ut = np.array(ua.T, order="F")                     # U^T, Fortran order
+    ut = ua.T if ua.flags.c_contiguous else np.array(ua.T, order="F")   # U^T, Fortran order
     u = ut.T                                           # U, C order (a view)
     gemm, trsm, potrf = _GEMM, _TRSM, _POTRF
     start = j = 0
@@ -276,6 +279,6 @@ def _potter_segment(jseg, bounds: list, ua, seg: _Segment, eyes: list, outs, joi
             joint[k0 + i] = seg.joint(u)
         j += 1
         if j == _RING or i == n_ep - 1:
-            seg.read(start, i + 1, ring[:j])
+            seg.read(i0 + start, i0 + i + 1, ring[:j])
             start, j = i + 1, 0
-    return np.ascontiguousarray(u)
+    return u
