@@ -265,15 +265,16 @@ def _potter_segment(jseg, bounds: list, ua, seg: _Segment, i0: int, eyes: list, 
     for i in range(n_ep):
         a, b = bounds[i], bounds[i + 1]
         if b > a:
+            # positional arguments: f2py parses keywords at ~0.3 us a call (measured)
             v = gemm(1.0, ut, jseg[a:b].T)                            # V (n_a, m)
             eye = eyes[b - a]
-            chol, info = potrf(gemm(1.0, v, v, trans_a=1, beta=1.0, c=eye), lower=1, overwrite_a=1)
+            chol, info = potrf(gemm(1.0, v, v, 1.0, eye, 1), 1, 1, 1)  # L L^T = V^T V + I
             if info != 0:
                 raise IllPosedError(f"innovation covariance at epoch {k0 + i} is not positive definite")
-            uv = gemm(1.0, ut, v, trans_a=1)                          # U V (n_a, m)
-            xt = trsm(1.0, chol + eye, v, side=1, lower=1, trans_a=1)  # V (L + I)^-T
-            xt = trsm(1.0, chol, xt, side=1, lower=1, overwrite_b=1)   # X^T = V (L + I)^-T L^-1
-            gemm(-1.0, xt, uv, trans_b=1, beta=1.0, c=ut, overwrite_c=1)   # U^T -= X^T (U V)^T
+            uv = gemm(1.0, ut, v, 0.0, None, 1)                      # U V (n_a, m)
+            xt = trsm(1.0, chol + eye, v, 1, 1, 1)                   # V (L + I)^-T
+            xt = trsm(1.0, chol, xt, 1, 1, 0, 0, 1)                  # X^T = V (L + I)^-T L^-1
+            gemm(-1.0, xt, uv, 1.0, ut, 0, 1, 1)                     # U^T -= X^T (U V)^T, in place
         ring[j] = u
         if k0 + i in outs:
             joint[k0 + i] = seg.joint(u)
