@@ -77,9 +77,12 @@ def _filtered_potter(cs: ChainSystem, outs) -> Filtered:
     rows): the update on all of z took 39 us with a solve of (S + L^T) X =
     V^T (LAPACK's ``dgesv`` slow on this shape), 27-30 us with an explicit
     16 x 16 inverse by LU and the read-out batched over a ring of epochs,
-    22-24 us with every product a direct BLAS call on U^T in Fortran order;
-    restricted to the active blocks (39 of the 54 unknowns on average), see
-    :mod:`.filtered_potter`. Tried and dropped: each update on the leading
+    22-24 us with every product a direct BLAS call on U^T in Fortran order,
+    19-20 us restricted to the active blocks (39 of the 54 unknowns on
+    average) with positional arguments to the f2py wrappers (keywords cost
+    ~0.3 us a call), see :mod:`.filtered_potter`: the pass 0.73-0.78 of the
+    one before this rework, measured side by side in one process (CPU time,
+    1 and 10 Hz). Tried and dropped: each update on the leading
     block of z touched so far, in an order of first use (the permutation
     of all rows cost more than it saved at 10 Hz); two epochs per update
     with the first one's covariance read out as a difference (cancellation

@@ -16,11 +16,18 @@ and each *parked* block as its conditional on z_G: z_b = W_b z_G + T_b e_b
 its rows start (rows [W_b U_G, T_b] appended to U_a, exact) and parked when
 it has had no rows for :data:`_GAP` epochs (W_b, T_b from an orthogonal
 factorisation of U_a's rows, U_a re-compressed to a square triangle by QR).
-On the nominal case the active set changes 13 times in the flight (stations
-entering and leaving view) and holds 39 of the 54 unknowns on average.
+On the nominal case the active set changes 7 times in the flight at 1 Hz, 10
+times at 10 Hz (stations entering and leaving view, changes less than
+:data:`_MERGE` epochs apart made at once) and holds 39 of the 54 unknowns on
+average (20 to 49).
 
 Per epoch the update is the one of :func:`_potter_segment` on U_a: the
-three products with V = U_a^T J^T cost 6 m n_a^2 instead of 6 m n_z^2.
+three products with V = U_a^T J^T cost 6 m n_a^2 instead of 6 m n_z^2. That
+halves the flops but not the time: the update is nine BLAS/LAPACK calls on
+matrices of 15 to 50 rows, where each call's overhead (1 to 2 us through
+f2py) weighs as much as its arithmetic; measured per epoch (one BLAS thread,
+shared machine) 18.7 us at 1 Hz and 19.7 us at 10 Hz in the loop, against
+22-24 us for the same update on all of z.
 Read-out (batched over a ring of epochs): x_k = L_k z_G, so P_x = (L_k U_G)
 (L_k U_G)^T; active variances diag(U_a U_a^T); parked ones
 diag(T_b T_b^T) + diag((W_b U_G)(W_b U_G)^T). Every covariance is a sum of
