@@ -16,11 +16,18 @@ and each *parked* block as its conditional on z_G: z_b = W_b z_G + T_b e_b
 its rows start (rows [W_b U_G, T_b] appended to U_a, exact) and parked when
 it has had no rows for :data:`_GAP` epochs (W_b, T_b from an orthogonal
 factorisation of U_a's rows, U_a re-compressed to a square triangle by QR).
-On the nominal case the active set changes 13 times in the flight (stations
-entering and leaving view) and holds 39 of the 54 unknowns on average.
+On the nominal case the active set changes 7 times in the flight at 1 Hz, 10
+times at 10 Hz (stations entering and leaving view, changes less than
+:data:`_MERGE` epochs apart made at once) and holds 39 of the 54 unknowns on
+average (20 to 49).
 
 Per epoch the update is the one of :func:`_potter_segment` on U_a: the
-three products with V = U_a^T J^T cost 6 m n_a^2 instead of 6 m n_z^2.
+three products with V = U_a^T J^T cost 6 m n_a^2 instead of 6 m n_z^2. That
+halves the flops but not the time: the update is nine BLAS/LAPACK calls on
+matrices of 15 to 50 rows, where each call's overhead (1 to 2 us through
+f2py) weighs as much as its arithmetic; measured per epoch (one BLAS thread,
+shared machine) 18.7 us at 1 Hz and 19.7 us at 10 Hz in the loop, against
+22-24 us for the same update on all of z.
 Read-out (batched over a ring of epochs): x_k = L_k z_G, so P_x = (L_k U_G)
 (L_k U_G)^T; active variances diag(U_a U_a^T); parked ones
 diag(T_b T_b^T) + diag((W_b U_G)(W_b U_G)^T). Every covariance is a sum of
@@ -42,6 +49,7 @@ from .chain import _triu
 _RING = 16    # epochs whose square roots are kept for one batched read-out (16 x 54 x 54: in L2)
 _GAP = 64     # epochs without a block's rows after which the block is parked
 _MERGE = 16   # epochs within which changes of the active set are made at once
+_CHUNK = 64   # epochs whose rows are gathered at once (64 x 16 rows x 54 x 8 B: in L2)
 
 
 def local_blocks(cs, ob: int):
@@ -183,9 +191,11 @@ def potter_history(cs, rows, lk, sub, u_g, prior_sigma, outs):
             ua = _activate(ua, nl, *parked.pop(b))
             act.append(b)
         seg = _Segment(blocks, act, parked, sub, lk, p_x, nz, (k0, k1))
-        jseg = rows[bounds[k0]:bounds[k1]][:, seg.cols]           # a C-ordered copy
-        rb = (bounds[k0:k1 + 1] - bounds[k0]).tolist()
-        ua = _potter_segment(jseg, rb, ua, seg, eyes, outs, pz)
+        for c0 in range(k0, k1, _CHUNK):              # rows gathered by chunks (in L2)
+            c1 = min(c0 + _CHUNK, k1)
+            jseg = rows[bounds[c0]:bounds[c1]][:, seg.cols]         # a C-ordered copy
+            rb = (bounds[c0:c1 + 1] - bounds[c0]).tolist()
+            ua = _potter_segment(jseg, rb, ua, seg, c0 - k0, eyes, outs, pz)
         seg.store(var_z)
     return p_x, var_z, pz
 
@@ -244,38 +254,39 @@ class _Segment:
         return pz
 
 
-def _potter_segment(jseg, bounds: list, ua, seg: _Segment, eyes: list, outs, joint):
+def _potter_segment(jseg, bounds: list, ua, seg: _Segment, i0: int, eyes: list, outs, joint):
     """Potter's update of U_a by each epoch's rows (``jseg`` on the segment's
     columns, epoch i's rows at bounds[i]:bounds[i+1]): V = U^T J^T,
     L L^T = V^T V + I, U <- U - (U V) L^-T (L + I)^-1 V^T, so that
     U U^T = P - P J^T S^-1 J P. U is kept as U^T in Fortran order (the same
     memory as U in C order): every product is one BLAS call on contiguous
     operands (``dgemm`` for V, S, U V and the update in place, two
-    ``dtrsm``). Returns U_a after the segment."""
+    ``dtrsm``). Epochs i0.. of the segment; returns U_a after them (C order)."""
     n_ep, n_a = len(bounds) - 1, ua.shape[0]
-    k0 = seg.k0
+    k0 = seg.k0 + i0
     ring = np.empty((_RING, n_a, n_a))
-    ut = np.array(ua.T, order="F")                     # U^T, Fortran order
+    ut = ua.T if ua.flags.c_contiguous else np.array(ua.T, order="F")   # U^T, Fortran order
     u = ut.T                                           # U, C order (a view)
     gemm, trsm, potrf = _GEMM, _TRSM, _POTRF
     start = j = 0
     for i in range(n_ep):
         a, b = bounds[i], bounds[i + 1]
         if b > a:
+            # positional arguments: f2py parses keywords at ~0.3 us a call (measured)
             v = gemm(1.0, ut, jseg[a:b].T)                            # V (n_a, m)
             eye = eyes[b - a]
-            chol, info = potrf(gemm(1.0, v, v, trans_a=1, beta=1.0, c=eye), lower=1, overwrite_a=1)
+            chol, info = potrf(gemm(1.0, v, v, 1.0, eye, 1), 1, 1, 1)  # L L^T = V^T V + I
             if info != 0:
                 raise IllPosedError(f"innovation covariance at epoch {k0 + i} is not positive definite")
-            uv = gemm(1.0, ut, v, trans_a=1)                          # U V (n_a, m)
-            xt = trsm(1.0, chol + eye, v, side=1, lower=1, trans_a=1)  # V (L + I)^-T
-            xt = trsm(1.0, chol, xt, side=1, lower=1, overwrite_b=1)   # X^T = V (L + I)^-T L^-1
-            gemm(-1.0, xt, uv, trans_b=1, beta=1.0, c=ut, overwrite_c=1)   # U^T -= X^T (U V)^T
+            uv = gemm(1.0, ut, v, 0.0, None, 1)                      # U V (n_a, m)
+            xt = trsm(1.0, chol + eye, v, 1, 1, 1)                   # V (L + I)^-T
+            xt = trsm(1.0, chol, xt, 1, 1, 0, 0, 1)                  # X^T = V (L + I)^-T L^-1
+            gemm(-1.0, xt, uv, 1.0, ut, 0, 1, 1)                     # U^T -= X^T (U V)^T, in place
         ring[j] = u
         if k0 + i in outs:
             joint[k0 + i] = seg.joint(u)
         j += 1
         if j == _RING or i == n_ep - 1:
-            seg.read(start, i + 1, ring[:j])
+            seg.read(i0 + start, i0 + i + 1, ring[:j])
             start, j = i + 1, 0
-    return np.ascontiguousarray(u)
+    return u
