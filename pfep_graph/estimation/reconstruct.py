@@ -175,6 +175,7 @@ class _Fit:
     groups: object = None    # RadarGroups: measurements per (station, observable), rotations
     reasons: tuple = ()      # why each parameter is in the model
     left_out: tuple = ()     # parameters the data call for, held at zero (no prior sigma)
+    stages: dict = field(default_factory=dict, compare=False)   # propagate_spans' stage_cache
 
 
 @dataclass
@@ -193,6 +194,16 @@ class _FitState:
     history: list = field(default_factory=list)
     edited: list = field(default_factory=list)
     warnings: list = field(default_factory=list)
+    resid: np.ndarray | None = None   # radar residuals at (x, b), once computed there
+
+
+def _residuals(fit: _Fit, st: _FitState) -> np.ndarray:
+    """Model minus measured of every radar row at the current (x, b), computed once
+    per point (the edit test and the result read the same)."""
+    if st.resid is None:
+        st.resid = radar_model(fit.flight, st.x, st.b, fit.ng, fit.sig, fit.trk_index, fit.obs_epoch,
+                               fit.flight.frame, jacobians=False, groups=fit.groups)
+    return st.resid
 
 
 def _setup(flight: Flight, case: Case, grid_s: float, extra=(), receivers=()) -> _Fit:
@@ -231,7 +242,7 @@ def _linearise(fit: _Fit, x, b):
     e_si = b[:fit.ng] * fit.sig[:fit.ng]
     f_x, phi, phi_u, q = propagate_spans(x[:-1], flight.telemetry, fit.ep[:-1], fit.ep[1:],
                                          flight.frame.pole_li, programs=fit.programs, e=e_si,
-                                         psd_m2_s3=fit.psd, coef_scale=fit.coef)
+                                         psd_m2_s3=fit.psd, coef_scale=fit.coef, stage_cache=fit.stages)
     dyn_res = x[1:] - f_x
     resid, h_rows, g_idx, g_val = radar_model(flight, x, b, fit.ng, fit.sig, fit.trk_index, fit.obs_epoch,
                                                flight.frame, jacobians=True, groups=fit.groups)
@@ -279,6 +290,7 @@ def _iterate(fit: _Fit, st: _FitState, robust, round_: int, max_iter: int, tol: 
         dx, db, st.ls, st.layout, st.bn = _solve_step(fit, st.x, st.b, lin, st.used, st.weight)
         st.x = st.x + dx
         st.b = st.b + db
+        st.resid = None
         # the cost at the point the residuals were evaluated (before this step)
         sel = np.nonzero(st.used)[0]
         cost = float(np.sum((norm[sel] ** 2) * st.weight[sel]) + prior_cost)
@@ -298,8 +310,7 @@ def _edit(fit: _Fit, st: _FitState, robust, round_: int, edit_sigma) -> bool:
     """Edit the residuals beyond ``edit_sigma`` at the converged point; True
     when the fit is to be repeated, False when it is final."""
     flight = fit.flight
-    r_now = radar_model(flight, st.x, st.b, fit.ng, fit.sig, fit.trk_index, fit.obs_epoch, flight.frame,
-                         jacobians=False, groups=fit.groups)
+    r_now = _residuals(fit, st)
     z = np.abs(r_now / flight.radar_sigma)
     new = (np.nonzero(st.used & (z > edit_sigma))[0] if edit_sigma is not None
            else np.zeros(0, dtype=int))
@@ -355,8 +366,7 @@ def _result(fit: _Fit, st: _FitState, t_start: float) -> Reconstruction:
     added = (quantisation_covariance(t_ep, float(np.median(tel.h_s)), flight.quantum_m_s)
              + piecewise_constant_floor(tel.t_s, tel.dv_pi_m_s, fit.ep))
     p_x = sm.p_x + added
-    r_fin = radar_model(flight, st.x, st.b, fit.ng, fit.sig, fit.trk_index, fit.obs_epoch, flight.frame,
-                         jacobians=False, groups=fit.groups)
+    r_fin = _residuals(fit, st)
     norm = r_fin / flight.radar_sigma
     res = {"t_s": flight.radar_t_s, "station": flight.radar_station, "kind": flight.radar_kind,
            "residual": r_fin, "normalized": norm, "used": st.used, "weight": st.weight}

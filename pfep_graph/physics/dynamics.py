@@ -133,25 +133,31 @@ def _rk4_states(x0, h, pole, accel):
     return x1, xs
 
 
-def _rk4_variational(xs, h, pole, s_cache, m: int, d: int):
+def _rk4_variational(xs, h, pole, s_cache, y0, d: int):
     """The same RK4 step on the variational equations (2-13, 2-14) for
-    Y = [Psi | Theta], F at the stage states: Y1, shape (M, 6, 6 + d)."""
-    y0 = np.zeros((m, 6, 6 + d))
-    y0[:, :, :6] = np.eye(6)
+    Y = [Psi | Theta], F at the stage states, from ``y0`` (M, 6, 6 + d): Y1.
+
+    Worked on the position rows (whose derivative is the velocity rows) and
+    the velocity rows (F times the position rows, minus S) separately."""
     hh = h[:, :, None]
-    dys = []
-    yi = y0
+    top0, bot0 = y0[:, :3, :], y0[:, 3:, :]
+    d_top, d_bot = [], []
+    yt, yb = top0, bot0
     for n, frac in enumerate(_RK4_STAGES):
         if n > 0:
-            yi = y0 + _RK4_COEF[n] * hh * dys[-1]
-        f = gravity_gradient(xs[n][:, :3], pole)
-        dy = np.empty_like(y0)
-        dy[:, :3, :] = yi[:, 3:, :]
-        dy[:, 3:, :] = f @ yi[:, :3, :]
+            ch = _RK4_COEF[n] * hh
+            yt = top0 + ch * d_top[-1]
+            yb = bot0 + ch * d_bot[-1]
+        db = gravity_gradient(xs[n][:, :3], pole) @ yt
         if d:
-            dy[:, 3:, 6:] -= s_cache[frac]
-        dys.append(dy)
-    return y0 + hh / 6.0 * (dys[0] + 2.0 * dys[1] + 2.0 * dys[2] + dys[3])
+            db[:, :, 6:] -= s_cache[frac]
+        d_top.append(yb)
+        d_bot.append(db)
+    w = hh / 6.0
+    y1 = np.empty_like(y0)
+    y1[:, :3, :] = top0 + w * (d_top[0] + 2.0 * d_top[1] + 2.0 * d_top[2] + d_top[3])
+    y1[:, 3:, :] = bot0 + w * (d_bot[0] + 2.0 * d_bot[1] + 2.0 * d_bot[2] + d_bot[3])
+    return y1
 
 
 def rk4_step(x0, inp: IntervalInputs, pole, programs=ALL_PROGRAMS, e=None,
@@ -185,8 +191,20 @@ def rk4_step(x0, inp: IntervalInputs, pole, programs=ALL_PROGRAMS, e=None,
     x0 = np.asarray(x0, dtype=float)
     m = x0.shape[0]
     d = len(programs)
-    h = inp.h_s[:, None]
     s_cache = _stage_sensitivities(inp, programs, threshold_m_s2, coef_scale, m, d)
+    if not jacobians:
+        return _step(x0, inp, pole, d, e, s_cache, None)
+    y0 = np.zeros((m, 6, 6 + d))
+    y0[:, :, :6] = np.eye(6)
+    x1, y1 = _step(x0, inp, pole, d, e, s_cache, y0)
+    return x1, y1[:, :, :6], y1[:, :, 6:]
+
+
+def _step(x0, inp: IntervalInputs, pole, d: int, e, s_cache, y0):
+    """x1 of one RK4 step (M intervals), and with ``y0`` (M, 6, 6 + d) the
+    variational Y1 from it: (x1, y1)."""
+    m = x0.shape[0]
+    h = inp.h_s[:, None]
     ee = None
     if e is not None and d:
         ee = np.broadcast_to(np.asarray(e, dtype=float), (m, d))
@@ -198,10 +216,9 @@ def rk4_step(x0, inp: IntervalInputs, pole, programs=ALL_PROGRAMS, e=None,
         return a
 
     x1, xs = _rk4_states(x0, h, pole, accel)
-    if not jacobians:
+    if y0 is None:
         return x1
-    y1 = _rk4_variational(xs, h, pole, s_cache, m, d)
-    return x1, y1[:, :, :6], y1[:, :, 6:]
+    return x1, _rk4_variational(xs, h, pole, s_cache, y0, d)
 
 
 def process_noise(h_s, psd_m2_s3: float):
@@ -222,7 +239,7 @@ def process_noise(h_s, psd_m2_s3: float):
 
 def propagate_spans(x0, telemetry: Telemetry, start, stop, pole, programs=ALL_PROGRAMS,
                     e=None, psd_m2_s3: float = 0.0, jacobians=True,
-                    threshold_m_s2=THRESHOLD_MAGNITUDE_M_S2, coef_scale=None):
+                    threshold_m_s2=THRESHOLD_MAGNITUDE_M_S2, coef_scale=None, stage_cache=None):
     """Propagate M states over spans of telemetry intervals, with Jacobians.
 
     This is the dynamics of both estimators: the factor graph's platform
@@ -249,6 +266,11 @@ def propagate_spans(x0, telemetry: Telemetry, start, stop, pole, programs=ALL_PR
         Telemetry-noise spectral density; returns its covariance Q.
     coef_scale : array_like, shape (d,), optional
         Effective multiplier of each source's sensitivity (see rk4_step).
+    stage_cache : dict, optional
+        Kept by the caller between calls on the same telemetry and spans (the
+        Gauss-Newton iterations of a reconstruction): the platform sensitivities
+        at the RK4 stage points, which do not depend on the states, are formed
+        once (checked against the inputs).
 
     Returns
     -------
@@ -263,9 +285,11 @@ def propagate_spans(x0, telemetry: Telemetry, start, stop, pole, programs=ALL_PR
     d = len(programs)
     n_sub = stop - start
     inp_all = telemetry.interval_inputs()
-    if jacobians:
-        phi = np.broadcast_to(np.eye(6), (m, 6, 6)).copy()
-        phi_u = np.zeros((m, 6, d))
+    stages = _stage_cache(stage_cache, telemetry, start, stop, programs, threshold_m_s2, coef_scale)
+    y = None
+    if jacobians:                 # [Phi | Phi_u] of each span so far
+        y = np.zeros((m, 6, 6 + d))
+        y[:, :, :6] = np.eye(6)
         q = np.zeros((m, 6, 6))
     ee = None if e is None else np.broadcast_to(np.asarray(e, dtype=float), (m, d))
     for j in range(int(n_sub.max())):
@@ -273,21 +297,49 @@ def propagate_spans(x0, telemetry: Telemetry, start, stop, pole, programs=ALL_PR
         idx = start[act] + j
         inp = IntervalInputs(inp_all.t0_s[idx], inp_all.h_s[idx], inp_all.a_pi_m_s2[idx],
                              inp_all.int_a0_m_s[idx], inp_all.int_s2_0[idx])
-        e_act = None if ee is None else ee[act]
+        if j not in stages:
+            stages[j] = _stage_sensitivities(inp, programs, threshold_m_s2, coef_scale, act.size, d)
+        sel = slice(None) if act.size == m else act      # every span active: no gathers
+        e_act = None if ee is None else ee[sel]
         if not jacobians:
-            x[act] = rk4_step(x[act], inp, pole, programs, e_act, jacobians=False,
-                              threshold_m_s2=threshold_m_s2, coef_scale=coef_scale)
+            x[sel] = _step(x[sel], inp, pole, d, e_act, stages[j], None)
             continue
-        x1, p1, pu1 = rk4_step(x[act], inp, pole, programs, e_act, jacobians=True,
-                               threshold_m_s2=threshold_m_s2, coef_scale=coef_scale)
-        x[act] = x1
-        phi[act] = p1 @ phi[act]
-        phi_u[act] = p1 @ phi_u[act] + pu1
-        if psd_m2_s3:
-            q[act] = p1 @ q[act] @ np.swapaxes(p1, -1, -2) + process_noise(inp.h_s, psd_m2_s3)
+        x[sel], y[sel], q[sel] = _span_step(x[sel], inp, pole, d, e_act, stages[j], y[sel], q[sel],
+                                            psd_m2_s3)
     if not jacobians:
         return x
-    return x, phi, phi_u, q
+    return x, np.ascontiguousarray(y[:, :, :6]), np.ascontiguousarray(y[:, :, 6:]), q
+
+
+def _span_step(x, inp: IntervalInputs, pole, d: int, e, s_cache, y, q, psd_m2_s3: float):
+    """One sub-step of a batch of spans: the step's own [Phi | Phi_u] (from the
+    identity) times the span's so far, plus its Phi_u; the noise Q carried the
+    same way. Returns (x, y, q)."""
+    y_id = np.zeros((x.shape[0], 6, 6 + d))
+    y_id[:, :, :6] = np.eye(6)
+    x1, y1 = _step(x, inp, pole, d, e, s_cache, y_id)
+    p1 = y1[:, :, :6]
+    y_new = p1 @ y
+    y_new[:, :, 6:] += y1[:, :, 6:]
+    if psd_m2_s3:
+        q = p1 @ q @ np.swapaxes(p1, -1, -2) + process_noise(inp.h_s, psd_m2_s3)
+    return x1, y_new, q
+
+
+def _stage_cache(cache, telemetry: Telemetry, start, stop, programs, threshold_m_s2, coef_scale):
+    """The per-sub-step stage sensitivities of :func:`propagate_spans` (they depend on
+    the telemetry and the spans, not on the states): ``cache`` (a dict the caller
+    keeps between calls, e.g. across Gauss-Newton iterations) when it holds them for
+    these inputs, else emptied and keyed for them; a fresh dict when None."""
+    if cache is None:
+        return {}
+    key = (telemetry.t_s.tobytes(), telemetry.dv_pi_m_s.tobytes(), start.tobytes(), stop.tobytes(),
+           tuple(int(p) for p in programs), np.asarray(threshold_m_s2, dtype=float).tobytes(),
+           None if coef_scale is None else np.asarray(coef_scale, dtype=float).tobytes())
+    if cache.get("key") != key:
+        cache.clear()
+        cache["key"] = key
+    return cache
 
 
 def stage_corrections(telemetry: Telemetry, programs, e, coef_scale=None,

@@ -50,12 +50,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg.lapack import dgeqrf as _GEQRF
+from scipy.linalg.lapack import dtpqrt as _TPQRT
 from scipy.linalg.lapack import dtrtrs as _TRTRS
 
 from ...errors import IllPosedError
 
 _RANK_TOL = 1e-12      # |R_ii| below this fraction of its column's norm: not determined
-_QR_CHUNK = 1024       # rows a block of the tall QR (cache-sized: 1024 x 61 x 8 B = 0.5 MB)
+_QR_CHUNK = 768        # rows a block of the tall QR (cache-sized: 768 x 86 x 8 B = 0.5 MB)
+_QR_BLOCK = 12         # LAPACK block size of the triangular-pentagonal QR (measured, 1 and 10 Hz)
 
 
 @dataclass
@@ -209,23 +211,21 @@ def _triangular(stack: np.ndarray, n_rows: int) -> np.ndarray:
 def tall_triangular(stack: np.ndarray, n_rows: int, chunk: int = _QR_CHUNK) -> np.ndarray:
     """Triangular factor of a tall stack by chunks: the running factor on top
     of the next ``chunk`` rows, QR, repeat (a sequential TSQR). The same R as
-    one QR up to row signs (Householder on cache-sized blocks: 4x faster than
-    LAPACK's QR of the whole 90 000 x 61 stack on one thread, and faster
-    than it on two, measured)."""
+    one QR up to row signs. Each step is LAPACK's triangular-pentagonal QR
+    (``dtpqrt``: Householder reflections that leave the zeros below the running
+    factor's diagonal alone): on this 2-core machine, one thread, 1.7 times
+    faster than ``dgeqrf`` of the stacked block, which was 4 times faster than
+    LAPACK's QR of the whole 90 000 x 61 stack (measured)."""
     n, w = stack.shape
-    if n <= 2 * chunk:
+    first = max(chunk, w)                # the running factor is square (w x w) from here on
+    if n <= first + chunk:
         return _triangular(np.array(stack, order="F"), n_rows)     # a copy: the stack is kept
-    r = None
-    for s in range(0, n, chunk):
-        blk = stack[s:s + chunk]
-        if r is None:
-            st = np.asfortranarray(blk)
-        else:
-            st = np.empty((r.shape[0] + blk.shape[0], w), order="F")
-            st[:r.shape[0]] = r
-            st[r.shape[0]:] = blk
-        r = _triangular(st, min(w, st.shape[0]))
-    return r[:n_rows] if r.shape[0] >= n_rows else np.vstack([r, np.zeros((n_rows - r.shape[0], w))])
+    r = np.asfortranarray(_triu(_GEQRF(np.array(stack[:first], order="F"), overwrite_a=1)[0][:w]))
+    nb = min(_QR_BLOCK, w)
+    for s in range(first, n, chunk):
+        blk = np.array(stack[s:s + chunk], order="F")          # a copy: the stack is kept
+        r = _TPQRT(0, nb, r, blk, overwrite_a=1, overwrite_b=1)[0]
+    return _triu(r)[:n_rows]
 
 
 def _check_rank(r_zz: np.ndarray, col_norm: np.ndarray, names: list, labels_b: tuple, off_b: int):
