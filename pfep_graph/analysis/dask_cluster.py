@@ -13,7 +13,8 @@ calls release no GIL worth sharing, so processes, not threads), at most one
 per core, each with ``cores // n_workers`` BLAS threads, set in the worker's
 environment before it starts: workers x threads x BLAS threads never exceed
 the cores. Inside a worker the small-matrix paths still run in one BLAS
-thread (scoped by :mod:`pfep_graph.estimation.threads`).
+thread (scoped by :mod:`pfep_graph.estimation.threads`). Dask's own periodic
+housekeeping is slowed down for a local cluster (:data:`QUIET_HOUSEKEEPING`).
 """
 from __future__ import annotations
 
@@ -23,6 +24,19 @@ from ..estimation.threads import available_cores, worker_blas_threads
 
 BLAS_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 LOOPBACK = "127.0.0.1"      # the local cluster listens here only
+# Dask's housekeeping, slowed down for a local cluster of a few long tasks: its statistical
+# profiler samples every task thread's stack every 10 ms (for the dashboard's profile page;
+# kept when the dashboard is asked for), the event loops check their own latency every
+# 20 ms, the nannies poll their workers' memory every 100 ms and the system monitors run
+# every 500 ms, all on the same cores as the tasks. Measured on 40 Monte Carlo flights on
+# 2 cores: the parent process (scheduler, client, nannies) 0.45-0.71 s CPU instead of
+# 0.83-1.40 s; memory limits are still checked every second.
+QUIET_HOUSEKEEPING = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+}
 
 
 def _connect(client_cls, scheduler: str):
@@ -93,7 +107,10 @@ def dask_client(scheduler: str | None = None, n_workers: int = 2, dashboard: boo
         import dask
         pre = dict(dask.config.get("distributed.nanny.pre-spawn-environ"))
         pre.update(local_worker_env(n_workers))
-        with dask.config.set({"distributed.nanny.pre-spawn-environ": pre}):
+        quiet = dict(QUIET_HOUSEKEEPING)
+        if dashboard:                 # the dashboard's profile page needs the profiler
+            quiet.pop("distributed.worker.profile.enabled")
+        with dask.config.set({"distributed.nanny.pre-spawn-environ": pre, **quiet}):
             # the scheduler's HTTP server (health, metrics; the dashboard's pages when asked
             # for) always runs in distributed: on loopback, a free port (":0" was every
             # interface; None is port 8787, with a warning when that is taken)

@@ -162,17 +162,18 @@ def _radar_rows(nom, case: Case, opts: SimulationOptions, rng, stations, x_true,
     period = 1.0 / opts.rate_hz
     on_tel = np.zeros(ts.size, dtype=bool)
     on_tel[tel_idx] = True
-    k_obs = [k for k in range(1, ts.size)
-             if on_tel[k] and abs(ts[k] / period - round(ts[k] / period)) < 1e-6]
-    k_obs = np.array(k_obs)
+    ratio = ts / period
+    k_obs = np.nonzero(on_tel & (np.abs(ratio - np.round(ratio)) < 1e-6))[0]
+    k_obs = k_obs[k_obs >= 1]
+    rot_obs = np.swapaxes(nom.frame.li_R_ecef(ts[k_obs]), -1, -2)     # li -> ECEF, once
     rows_t, rows_s, rows_k, rows_v, rows_sig = [], [], [], [], []
     mask = np.radians(opts.elevation_mask_deg)
     for num, st in stations.items():
         site = Site(st.lat_rad, st.lon_rad, st.h_m)
         el = observe("elevation", ts[k_obs], x_true[k_obs], site, nom.frame,
-                     loc_err_m=loc_true[num], jacobians=False).y
+                     loc_err_m=loc_true[num], jacobians=False, ecef_R_li=rot_obs).y
         rng_ = observe("range", ts[k_obs], x_true[k_obs], site, nom.frame,
-                       loc_err_m=loc_true[num], jacobians=False).y
+                       loc_err_m=loc_true[num], jacobians=False, ecef_R_li=rot_obs).y
         vis = (el > mask) & (rng_ < st.max_range_m)
         # dropouts: whole 10 s blocks lost
         block = np.floor(ts[k_obs] / 10.0).astype(int)
@@ -181,18 +182,20 @@ def _radar_rows(nom, case: Case, opts: SimulationOptions, rng, stations, x_true,
         kk = k_obs[vis]
         if kk.size == 0:
             continue
+        rot = rot_obs[vis]
         for kind in _station_observables(st):
             et = KINDS[kind][0]
             clock = bias_true.get((num, 10))
             acc = _true_accel(ts, x_true, kk) if KINDS[kind][2] and clock is not None else None
-            t_true, x_at = ts[kk], x_true[kk]
+            t_true, x_at, rot_at = ts[kk], x_true[kk], rot
             if timing is not None:          # exact: the true state at the true time
                 state_at, clock_m, jitter = timing
                 t_true = ts[kk] + clock_m[num] + jitter * rng.standard_normal(kk.size)
                 x_at = state_at(t_true)
+                rot_at = None
             y = observe(kind, t_true, x_at, site, nom.frame, loc_err_m=loc_true[num],
                         bias=bias_true.get((num, et), 0.0), clock_s=clock, accel_li_m_s2=acc,
-                        jacobians=False).y
+                        jacobians=False, ecef_R_li=rot_at).y
             sig = random_sigma(st, kind) * conv * case.tracking_sigma_factor * case.random_sigma_factor
             y = y + rng.normal(0.0, sig, y.size)
             if kind == "azimuth":

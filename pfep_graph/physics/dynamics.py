@@ -358,6 +358,58 @@ def stage_corrections(telemetry: Telemetry, programs, e, coef_scale=None,
     return out
 
 
+def _rk4_pass(x0, h_all, a0, a5, a1, mark, pole) -> dict:
+    """The RK4 steps of :func:`integrate_telemetry` in plain floats, one variable per
+    component (the arithmetic of :func:`rk4_step`'s stages, in the same order):
+    sample -> state at the ``mark``ed samples."""
+    import math
+
+    from .constants import EARTH_J2, WGS84_A_M, WGS84_GM_M3_S2
+    px, py, pz = (float(v) for v in pole)
+    kq = 1.5 * EARTH_J2 * WGS84_A_M * WGS84_A_M
+    gm = WGS84_GM_M3_S2
+    sqrt = math.sqrt
+
+    def grav(rx, ry, rz):
+        rn2 = rx * rx + ry * ry + rz * rz
+        z = rx * px + ry * py + rz * pz
+        q = kq / rn2
+        c1 = 1.0 + q * (1.0 - 5.0 * z * z / rn2)
+        mu3 = -(gm / (rn2 * sqrt(rn2)))
+        c2 = 2.0 * q * z
+        return mu3 * (c1 * rx + c2 * px), mu3 * (c1 * ry + c2 * py), mu3 * (c1 * rz + c2 * pz)
+
+    out = {}
+    rx, ry, rz, vx, vy, vz = (float(v) for v in x0)
+    if mark[0]:
+        out[0] = [rx, ry, rz, vx, vy, vz]
+    for k, h in enumerate(h_all):
+        b0x, b0y, b0z = a0[k]
+        b5x, b5y, b5z = a5[k]
+        b1x, b1y, b1z = a1[k]
+        hh = 0.5 * h
+        g1x, g1y, g1z = grav(rx, ry, rz)
+        k1x, k1y, k1z = g1x + b0x, g1y + b0y, g1z + b0z
+        v2x, v2y, v2z = vx + hh * k1x, vy + hh * k1y, vz + hh * k1z
+        g2x, g2y, g2z = grav(rx + hh * vx, ry + hh * vy, rz + hh * vz)
+        k2x, k2y, k2z = g2x + b5x, g2y + b5y, g2z + b5z
+        v3x, v3y, v3z = vx + hh * k2x, vy + hh * k2y, vz + hh * k2z
+        g3x, g3y, g3z = grav(rx + hh * v2x, ry + hh * v2y, rz + hh * v2z)
+        k3x, k3y, k3z = g3x + b5x, g3y + b5y, g3z + b5z
+        v4x, v4y, v4z = vx + h * k3x, vy + h * k3y, vz + h * k3z
+        g4x, g4y, g4z = grav(rx + h * v3x, ry + h * v3y, rz + h * v3z)
+        h6 = h / 6.0
+        rx += h6 * (vx + 2.0 * v2x + 2.0 * v3x + v4x)
+        ry += h6 * (vy + 2.0 * v2y + 2.0 * v3y + v4y)
+        rz += h6 * (vz + 2.0 * v2z + 2.0 * v3z + v4z)
+        vx += h6 * (k1x + 2.0 * k2x + 2.0 * k3x + (g4x + b1x))
+        vy += h6 * (k1y + 2.0 * k2y + 2.0 * k3y + (g4y + b1y))
+        vz += h6 * (k1z + 2.0 * k2z + 2.0 * k3z + (g4z + b1z))
+        if mark[k + 1]:
+            out[k + 1] = [rx, ry, rz, vx, vy, vz]
+    return out
+
+
 def integrate_telemetry(x0, telemetry: Telemetry, pole, programs=(), e=None, coef_scale=None,
                         samples=None, accel_stages=None):
     """Integrate the telemetry from ``x0`` (the same RK4 step as
@@ -370,22 +422,6 @@ def integrate_telemetry(x0, telemetry: Telemetry, pole, programs=(), e=None, coe
     instead of the piecewise-constant ``dv / h`` (a continuously varying
     acceleration, as the mismatch truth of ``analysis/mismatch.py`` has).
     """
-    import math
-
-    from .constants import EARTH_J2, WGS84_A_M, WGS84_GM_M3_S2
-    px, py, pz = (float(v) for v in pole)
-    kq = 1.5 * EARTH_J2 * WGS84_A_M * WGS84_A_M
-
-    def grav(rx, ry, rz):
-        rn2 = rx * rx + ry * ry + rz * rz
-        rn = math.sqrt(rn2)
-        z = rx * px + ry * py + rz * pz
-        q = kq / rn2
-        c1 = 1.0 + q * (1.0 - 5.0 * z * z / rn2)
-        mu3 = WGS84_GM_M3_S2 / (rn2 * rn)
-        c2 = 2.0 * q * z
-        return -mu3 * (c1 * rx + c2 * px), -mu3 * (c1 * ry + c2 * py), -mu3 * (c1 * rz + c2 * pz)
-
     a = telemetry.a_pi_m_s2
     corr = stage_corrections(telemetry, programs, e, coef_scale)
     if accel_stages is not None:
@@ -403,31 +439,5 @@ def integrate_telemetry(x0, telemetry: Telemetry, pole, programs=(), e=None, coe
     want = np.arange(n + 1) if samples is None else np.asarray(samples, dtype=int)
     mark = np.zeros(n + 1, dtype=bool)
     mark[want] = True
-    out = {}
-    x = [float(v) for v in x0]
-    if mark[0]:
-        out[0] = list(x)
-    for k in range(n):
-        h = h_all[k]
-        rx, ry, rz, vx, vy, vz = x
-        b0, b5, b1 = a0[k], a5[k], a1[k]
-        g = grav(rx, ry, rz)
-        k1 = (vx, vy, vz, g[0] + b0[0], g[1] + b0[1], g[2] + b0[2])
-        hh = 0.5 * h
-        r2 = (rx + hh * k1[0], ry + hh * k1[1], rz + hh * k1[2])
-        v2 = (vx + hh * k1[3], vy + hh * k1[4], vz + hh * k1[5])
-        g = grav(*r2)
-        k2 = (v2[0], v2[1], v2[2], g[0] + b5[0], g[1] + b5[1], g[2] + b5[2])
-        r3 = (rx + hh * k2[0], ry + hh * k2[1], rz + hh * k2[2])
-        v3 = (vx + hh * k2[3], vy + hh * k2[4], vz + hh * k2[5])
-        g = grav(*r3)
-        k3 = (v3[0], v3[1], v3[2], g[0] + b5[0], g[1] + b5[1], g[2] + b5[2])
-        r4 = (rx + h * k3[0], ry + h * k3[1], rz + h * k3[2])
-        v4 = (vx + h * k3[3], vy + h * k3[4], vz + h * k3[5])
-        g = grav(*r4)
-        k4 = (v4[0], v4[1], v4[2], g[0] + b1[0], g[1] + b1[1], g[2] + b1[2])
-        h6 = h / 6.0
-        x = [xi + h6 * (p + 2.0 * q_ + 2.0 * r + s) for xi, p, q_, r, s in zip(x, k1, k2, k3, k4)]
-        if mark[k + 1]:
-            out[k + 1] = list(x)
+    out = _rk4_pass(x0, h_all, a0, a5, a1, mark.tolist(), pole)
     return np.array([out[int(i)] for i in want])
