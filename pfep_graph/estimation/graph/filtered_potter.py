@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.linalg.blas import dgemm as _GEMM
-from scipy.linalg.blas import dsyrk as _SYRK
 from scipy.linalg.blas import dtrsm as _TRSM
 from scipy.linalg.lapack import dgeqrf as _GEQRF
 from scipy.linalg.lapack import dpotrf as _POTRF
