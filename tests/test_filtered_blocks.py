@@ -100,3 +100,70 @@ def test_parked_blocks_equal_filter_every_epoch(nom, monkeypatch, x0_free):
         assert np.max(np.abs(s - t) / t) < 1e-9
         assert np.max(np.abs(p / np.outer(s, s) - q / np.outer(t, t))) < 1e-9
     assert np.max(np.abs(filt.sigma[1:] - res.sigma[1:]) / res.sigma[1:]) < 1e-9
+
+
+def _long_double_history(cs):
+    """Sigmas of x_k (K+1, 6) and of z (K+1, n_z) at every epoch by the plain
+    covariance form P <- P - P J^T (J P J^T + I)^-1 J P in numpy's long
+    double (80-bit on x86-64; 64-bit mantissa), the 16 x 16 inverse by
+    Gauss-Jordan with partial pivoting: another algorithm in another
+    precision on the same condensed rows."""
+    from pfep_graph.estimation.graph import chain
+    dt = np.longdouble
+    m, stack = chain._condensed(cs)
+    ob = 6 if cs.x0_free else 0
+    nz, ng = ob + cs.n_b, cs.g_cols.size
+    rows = stack[nz:, :nz].astype(dt)
+    bounds = cs.epoch_bounds()
+    lk = m[:, :, (0 if cs.x0_free else 6):6 + ng].astype(dt)
+    sub = np.concatenate([np.arange(ob), ob + cs.g_cols])
+    p = np.zeros((nz, nz), dtype=dt)
+    if cs.x0_free:
+        w0inv = np.linalg.inv(cs.w0)
+        p[:6, :6] = w0inv @ w0inv.T
+    p[np.arange(ob, nz), np.arange(ob, nz)] = cs.prior_sigma.astype(dt) ** 2
+    sx, sz = np.empty((cs.n_epochs, 6)), np.empty((cs.n_epochs, nz))
+    for k in range(cs.n_epochs):
+        j = rows[bounds[k]:bounds[k + 1]]
+        if j.shape[0]:
+            pjt = p @ j.T
+            n = j.shape[0]
+            a = np.concatenate([j @ pjt + np.eye(n, dtype=dt), np.eye(n, dtype=dt)], axis=1)
+            for i in range(n):
+                piv = i + int(np.argmax(np.abs(a[i:, i])))
+                a[[i, piv]] = a[[piv, i]]
+                a[i] /= a[i, i]
+                f = a[:, i].copy()
+                f[i] = 0
+                a -= np.outer(f, a[i])
+            p = p - pjt @ a[:, n:] @ pjt.T
+            p = (p + p.T) / 2
+        sx[k] = np.sqrt(np.maximum(np.diag(lk[k] @ p[np.ix_(sub, sub)] @ lk[k].T), 0)).astype(float)
+        sz[k] = np.sqrt(np.diag(p)).astype(float)
+    return sx, sz
+
+
+@pytest.mark.skipif(np.finfo(np.longdouble).eps > 1e-18,
+                    reason="numpy's long double is no wider than double on this platform")
+@pytest.mark.parametrize("name", ["random_only", "tracking_1000x_better"])
+def test_filtered_history_equals_long_double_reference(nom, name):
+    """On the two named cases where the graph's filtered history and the
+    sequential filter differ most (1.5e-10 and 1.3e-10), the filtered
+    history equals a long-double covariance-form reference at every epoch
+    to 1e-11 relative on every sigma (measured 8e-13 and 2.6e-13): the
+    difference to the filter is the filter's rounding (measured 1.5e-10 and
+    1.3e-10 from the same reference; a float64 covariance form 1.5e-9 and
+    2.6e-10, its Joseph form 3.4e-8 and 5.0e-9)."""
+    ls = linearize.build(get_case(name), nom)
+    lg = graph.build_linear_graph(ls, graph.KeyLayout(ls, per_station=False))
+    cs = lg.system
+    assert cs.noise_free and cs.n_b == cs.n_be
+    sx, sz = _long_double_history(cs)
+    filt = graph.filtered_covariance(ls)
+    ob = 6 if cs.x0_free else 0
+    perm = np.array([lg.layout.b_index[i] for i in range(len(ls.params))])
+    sb = sz[:, ob:][:, perm] * ls.prior_sigma                  # ls order, SI
+    ok = sx > 0
+    assert np.array_equal(filt.sigma[:, :6] > 0, ok)
+    assert np.max(np.abs(filt.sigma[:, :6][ok] - sx[ok]) / sx[ok]) < 1e-11
+    assert np.max(np.abs(filt.sigma[:, 6:] - sb) / sb) < 1e-11

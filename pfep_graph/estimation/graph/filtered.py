@@ -93,7 +93,9 @@ def _filtered_potter(cs: ChainSystem, outs) -> Filtered:
     ``dtpqrt`` takes 15 us for 39 columns and 15 rows, more than the whole
     Potter update); the local blocks eliminated in information form,
     vectorised over epochs (numpy's batched 5 x 5 inverses and solves
-    alone cost more than the pass)."""
+    alone cost more than the pass); the covariance form (1.5e-9 from a
+    long-double reference on random_only, where this pass is 8e-13 and the
+    sequential filter 1.5e-10: BENCHMARKS.md)."""
     nb = cs.n_b
     ob = 6 if cs.x0_free else 0
     nz = ob + nb
