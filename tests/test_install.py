@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import sysconfig
 import subprocess
 import sys
 import zipfile
@@ -123,6 +124,10 @@ def test_data_files_found_after_plain_install(tmp_path):
         names = set(zf.namelist())
     missing = [n for n in EXPECTED_IN_WHEEL if n not in names]
     assert not missing, f"wheel lacks data files {missing}"
+    cc = (sysconfig.get_config_var("CC") or "cc").split()[0]
+    if shutil.which(cc):     # setup.py's optional kernel: built wherever a compiler is
+        assert any(n.startswith("pfep_graph/estimation/graph/_potter") and n.endswith(".so")
+                   for n in names), "the wheel lacks the compiled filtered-history loop (_potter)"
 
     site = tmp_path / "site"
     inst = _run([sys.executable, "-m", "pip", "install", "--no-deps", "--no-index",

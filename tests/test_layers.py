@@ -59,6 +59,12 @@ def _modules() -> dict:
     return out
 
 
+def _compiled_modules() -> dict:
+    """The C extension modules (setup.py): module name -> source. They import no
+    package module, so they are leaves of the import graph."""
+    return {_module_name(p): p for pkg in PACKAGES for p in sorted((REPO / pkg).rglob("*.c"))}
+
+
 def _imported(mod: str, is_pkg: bool, node, modules) -> list[str]:
     """Absolute names an import statement loads: ``import a.b`` -> a.b;
     ``from p import x`` -> p.x when that is a module, else p (x is an attribute)."""
@@ -79,8 +85,12 @@ def import_graph(modules: dict | None = None, sources: dict | None = None) -> di
     ``sources`` (module -> source text) overrides files, for the planted-cycle test.
     """
     modules = modules or _modules()
-    graph = {}
+    leaves = {m: p for m, p in _compiled_modules().items() if m not in modules}
+    modules = {**modules, **leaves}
+    graph = {m: set() for m in leaves}
     for mod, path in modules.items():
+        if mod in leaves:
+            continue
         text = (sources or {}).get(mod) or path.read_text(encoding="utf-8")
         tree = ast.parse(text, filename=str(path))
         own = {".".join(mod.split(".")[:i]) for i in range(1, mod.count(".") + 1)}

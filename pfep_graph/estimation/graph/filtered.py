@@ -22,8 +22,8 @@ from scipy.linalg.lapack import dtrtri as _TRTRI
 from scipy.linalg.lapack import dtrtrs as _TRTRS
 
 from ...errors import IllPosedError
-from .chain import _RANK_TOL, ChainSystem, _bias_prior_rows, _check_rank, _condensed, _triangular
-from .filtered_potter import potter_history
+from .chain import _RANK_TOL, ChainSystem, _bias_prior_rows, _check_rank, _condensed, _triangular, condensed_transition
+from .filtered_potter import compiled, potter_history
 
 
 @dataclass
@@ -100,8 +100,12 @@ def _filtered_potter(cs: ChainSystem, outs) -> Filtered:
     ob = 6 if cs.x0_free else 0
     nz = ob + nb
     ng = cs.g_cols.size
-    m, stack = _condensed(cs)
-    rows = stack[nz:, :nz]                             # a strided view
+    if compiled():           # the compiled loop forms each epoch's rows: no condensed stack needed
+        got = cs.cache.get("condensed")
+        m, rows = (got[0] if got else condensed_transition(cs)), None
+    else:
+        m, stack = _condensed(cs)
+        rows = stack[nz:, :nz]                         # a strided view
     lk = m[:, :, (0 if cs.x0_free else 6):6 + ng]      # L_k on the columns ``sub`` of z
     sub = np.concatenate([np.arange(ob), ob + cs.g_cols]).astype(int)
     sigma_z = np.zeros(nz)
@@ -110,7 +114,7 @@ def _filtered_potter(cs: ChainSystem, outs) -> Filtered:
     if cs.x0_free:
         u_g[:6, :6] = np.linalg.inv(cs.w0)             # a square root of P0 (W0 = its inverse)
     u_g[np.arange(ob, sub.size), np.arange(ob, sub.size)] = sigma_z[sub[ob:]]
-    p_x, var_z, pz = potter_history(cs, rows, lk, sub, u_g, sigma_z, outs)
+    p_x, var_z, pz = potter_history(cs, rows, m, sub, u_g, sigma_z, outs)
     joint = {}
     for k, p in pz.items():
         lz = np.zeros((6, nz))

@@ -45,7 +45,13 @@ from scipy.linalg.lapack import dtrtrs as _TRTRS
 from ...errors import IllPosedError
 from .chain import _triu
 
+try:              # the compiled per-epoch loop (setup.py; optional: without it the same loop in Python)
+    from . import _potter  # noqa: I001 (a C module: no import of this package)
+except ImportError:                                   # pragma: no cover - a build without a compiler
+    _potter = None
+
 _RING = 16    # epochs whose square roots are kept for one batched read-out (16 x 54 x 54: in L2)
+_RING_COMPILED = 48   # the same for the compiled loop (one call of the kernel a ring: fewer, longer calls)
 _GAP = 64     # epochs without a block's rows after which the block is parked
 _MERGE = 16   # epochs within which changes of the active set are made at once
 _CHUNK = 64   # epochs whose rows are gathered at once (64 x 16 rows x 54 x 8 B: in L2)
@@ -157,13 +163,23 @@ def _activate(ua: np.ndarray, nl: int, w: np.ndarray, t: np.ndarray) -> np.ndarr
     return out
 
 
-def potter_history(cs, rows, lk, sub, u_g, prior_sigma, outs):
+def compiled() -> bool:
+    """Whether the compiled per-epoch loop (``_potter.c``) is built."""
+    return _potter is not None
+
+
+def potter_history(cs, rows, trans, sub, u_g, prior_sigma, outs):
     """The pass over every epoch: P_x (K+1, 6, 6), diag(P_z) (K+1, n_z) and
     P_z at the epochs in ``outs`` (z order). ``rows`` (M, n_z) the condensed
-    rows on z, ``lk`` (K+1, 6, n_G) L_k on ``sub`` (the z_G columns),
+    rows on z, or None for the compiled loop, which forms each epoch's rows
+    from the ChainSystem's observation rows and ``trans`` (M_k, (K+1, 6, W));
+    L_k on ``sub`` (the z_G columns) is ``trans[:, :, c0:c0 + n_G]``;
     ``u_g`` a square root of z_G's prior, ``prior_sigma`` (n_z,) the prior
     sigma of every column (used for the local ones)."""
-    k_ep, nz = cs.n_epochs, rows.shape[1]
+    k_ep, nz = cs.n_epochs, (6 if cs.x0_free else 0) + cs.n_b
+    if rows is None and _potter is None:
+        raise RuntimeError("potter_history: rows=None needs the compiled loop (_potter)")
+    lk = trans[:, :, (0 if cs.x0_free else 6):6 + cs.g_cols.size]
     blocks, row_block = local_blocks(cs, nz - cs.n_b)
     events = _events(cs, row_block, len(blocks))
     bounds = cs.epoch_bounds()
@@ -190,6 +206,10 @@ def potter_history(cs, rows, lk, sub, u_g, prior_sigma, outs):
             ua = _activate(ua, nl, *parked.pop(b))
             act.append(b)
         seg = _Segment(blocks, act, parked, sub, lk, p_x, nz, (k0, k1))
+        if rows is None:                              # the compiled loop forms the rows itself
+            ua = _compiled_segment(cs, trans, bounds[k0:k1 + 1], ua, seg, outs, pz)
+            seg.store(var_z)
+            continue
         for c0 in range(k0, k1, _CHUNK):              # rows gathered by chunks (in L2)
             c1 = min(c0 + _CHUNK, k1)
             jseg = rows[bounds[c0]:bounds[c1]][:, seg.cols]         # a C-ordered copy
@@ -289,3 +309,40 @@ def _potter_segment(jseg, bounds: list, ua, seg: _Segment, i0: int, eyes: list, 
             seg.read(i0 + start, i0 + i + 1, ring[:j])
             start, j = i + 1, 0
     return u
+
+
+def _compiled_segment(cs, trans, bounds, ua, seg: _Segment, outs, joint):
+    """The epochs of a segment by the compiled loop (``_potter.c``: the calls of
+    :func:`_potter_segment`, in the same order, each epoch's rows on the active
+    columns formed from ``cs.obs_h``, ``cs.obs_g`` and ``trans`` as
+    :func:`.chain.condensed_rows` forms them), a ring of epochs a call; a call
+    also ends at an epoch whose joint is asked for. ``bounds`` the segment's
+    epoch bounds in the observation rows (n_ep + 1,); returns U_a after it."""
+    n_ep, n_a = bounds.size - 1, ua.shape[0]
+    k0 = seg.k0
+    ob = 6 if cs.x0_free else 0
+    ut = np.array(ua.T, order="F")                     # U^T, Fortran order (its own memory)
+    ring = np.empty((min(_RING_COMPILED, max(n_ep, 1)), n_a, n_a))
+    gcol = (seg.cols - ob).astype(np.int64)            # obs_g column of each active column (-1: x_0)
+    gcol[gcol < 0] = -1
+    c0 = 0 if cs.x0_free else 6
+    h = np.ascontiguousarray(cs.obs_h, dtype=float)
+    g = np.ascontiguousarray(cs.obs_g, dtype=float)
+    m = np.ascontiguousarray(trans, dtype=float)
+    bnd = np.asarray(bounds, dtype=np.int64)
+    want = sorted(k - k0 for k in outs if k0 <= k < k0 + n_ep)
+    i = 0
+    while i < n_ep:
+        j = min(n_ep, i + ring.shape[0])
+        nxt = next((e for e in want if e >= i), None)
+        if nxt is not None and nxt < j:
+            j = nxt + 1
+        bad = _potter.potter_epochs(ut, h, g, m, c0, gcol, seg.nl, k0 + i, bnd[i:j + 1], ring[:j - i],
+                                    n_a, j - i)
+        if bad >= 0:
+            raise IllPosedError(f"innovation covariance at epoch {k0 + i + bad} is not positive definite")
+        if k0 + j - 1 in outs:
+            joint[k0 + j - 1] = seg.joint(ring[j - i - 1])
+        seg.read(i, j, ring[:j - i])
+        i = j
+    return np.ascontiguousarray(ut.T)

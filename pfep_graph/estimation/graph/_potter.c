@@ -1,0 +1,290 @@
+/* The per-epoch loop of the filtered history's Potter update, compiled.
+ *
+ * The same update as the Python loop of filtered_potter._potter_segment, call
+ * for call: for each epoch's whitened rows J (m x n, on the active columns),
+ *
+ *     V = U^T J^T,  L L^T = V^T V + I (dsyrk, lower),  X^T = V (L + I)^-T L^-1,
+ *     U^T <- U^T - X^T (U V)^T            (so that U U^T = P - P J^T S^-1 J P),
+ *
+ * with U kept as U^T in Fortran order. Measured in Python, each of the nine
+ * BLAS/LAPACK calls an epoch costs about as much in call overhead (f2py
+ * argument parsing, array creation) as in arithmetic on these 15..50-row
+ * matrices; here the loop calls the same routines directly.
+ *
+ * BLAS and LAPACK are scipy's own (the function pointers that
+ * scipy.linalg.cython_blas and cython_lapack export as capsules: dgemm, dsyrk,
+ * dtrsm, dpotrf): the same
+ * library, and the same thread limits (threadpoolctl), as the Python path.
+ * No numpy headers: arrays arrive through the buffer protocol.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <stdlib.h>
+#include <string.h>
+
+typedef void (*gemm_t)(char *, char *, int *, int *, int *, double *, double *, int *, double *,
+                       int *, double *, double *, int *);
+typedef void (*trsm_t)(char *, char *, char *, char *, int *, int *, double *, double *, int *,
+                       double *, int *);
+typedef void (*potrf_t)(char *, int *, double *, int *, int *);
+typedef void (*syrk_t)(char *, char *, int *, int *, double *, double *, int *, double *, double *, int *);
+
+static gemm_t dgemm_p = NULL;
+static trsm_t dtrsm_p = NULL;
+static potrf_t dpotrf_p = NULL;
+static syrk_t dsyrk_p = NULL;
+
+static void *capsule_pointer(const char *module, const char *name)
+{
+    PyObject *mod = PyImport_ImportModule(module);
+    if (!mod)
+        return NULL;
+    PyObject *capi = PyObject_GetAttrString(mod, "__pyx_capi__");
+    Py_DECREF(mod);
+    if (!capi)
+        return NULL;
+    PyObject *cap = PyDict_GetItemString(capi, name);      /* borrowed */
+    void *p = NULL;
+    if (!cap)
+        PyErr_Format(PyExc_ImportError, "%s.__pyx_capi__ has no %s", module, name);
+    else
+        p = PyCapsule_GetPointer(cap, PyCapsule_GetName(cap));
+    Py_DECREF(capi);
+    return p;
+}
+
+/* a float64 buffer of ``len`` items, contiguous in the given order ('C' or 'F') */
+static int get_f64(PyObject *obj, Py_buffer *view, int flags, Py_ssize_t len, const char *what)
+{
+    if (PyObject_GetBuffer(obj, view, flags | PyBUF_FORMAT) < 0) {
+        PyErr_Clear();
+        PyErr_Format(PyExc_ValueError, "potter_epochs: %s must be a writable float64 array of %zd items "
+                     "in %s order", what, len, (flags & PyBUF_F_CONTIGUOUS) == PyBUF_F_CONTIGUOUS ?
+                     "Fortran" : "C");
+        return -1;
+    }
+    if (view->itemsize != 8 || !view->format || strcmp(view->format, "d") != 0 || view->len != 8 * len) {
+        PyErr_Format(PyExc_ValueError, "potter_epochs: %s must be float64 of %zd items", what, len);
+        PyBuffer_Release(view);
+        return -1;
+    }
+    return 0;
+}
+
+/* potter_epochs(ut, obs_h, obs_g, trans, c0, gcol, nl, k0, bounds, ring, n, n_ep) -> -1, or
+ * the index of the epoch whose innovation covariance is not positive definite.
+ *
+ * Epoch k's rows on the n active columns of z are formed here, as
+ * chain.condensed_rows forms them: row r = obs_g[r, gcol[c]] on every active
+ * column c with gcol[c] >= 0, plus, on the last n - nl columns (z_G, the
+ * columns L_k touches), h_r L_k with h_r = obs_h[r] and L_k = trans[k, :, c0:c0 + n - nl].
+ *
+ * ut: (n, n) float64, Fortran order: U^T, updated in place.
+ * obs_h: (M, 6), obs_g: (M, n_b) float64, C order: the whitened observation rows.
+ * trans: (K, 6, W) float64, C order: the condensed transition M_k.
+ * gcol: (n,) int64; nl: local columns first; k0: the epoch of the first call epoch.
+ * bounds: (E + 1,) int64: epoch k0 + e's rows are obs rows bounds[e]:bounds[e + 1].
+ * ring: (E, n, n) float64, C order: written with U after each epoch (U in C order
+ *       is the memory of U^T in Fortran order).
+ */
+static int get_i64(PyObject *obj, Py_buffer *view, Py_ssize_t len, const char *what)
+{
+    int got = PyObject_GetBuffer(obj, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) == 0;
+    if (!got)
+        PyErr_Clear();
+    if (!got || view->itemsize != 8 || view->len != 8 * len || !view->format
+        || (strcmp(view->format, "l") && strcmp(view->format, "q"))) {
+        if (got)
+            PyBuffer_Release(view);
+        if (!PyErr_Occurred())
+            PyErr_Format(PyExc_ValueError, "potter_epochs: %s must be int64 of %zd items", what, len);
+        return -1;
+    }
+    return 0;
+}
+
+#define N_BUF 6
+
+static void release(Py_buffer *views, int n_views)
+{
+    for (int i = 0; i < n_views; i++)
+        PyBuffer_Release(&views[i]);
+}
+
+static PyObject *potter_epochs(PyObject *self, PyObject *args)
+{
+    PyObject *o_ut, *o_h, *o_g, *o_m, *o_gc, *o_b, *o_ring;
+    Py_ssize_t c0, nl, k0, n, n_ep;
+    if (!PyArg_ParseTuple(args, "OOOOnOnnOOnn", &o_ut, &o_h, &o_g, &o_m, &c0, &o_gc, &nl, &k0, &o_b,
+                          &o_ring, &n, &n_ep))
+        return NULL;
+    if (n <= 0 || n_ep < 0 || n > 100000 || nl < 0 || nl > n || k0 < 0 || c0 < 0) {
+        PyErr_SetString(PyExc_ValueError, "potter_epochs: bad sizes");
+        return NULL;
+    }
+    Py_buffer bufs[N_BUF];
+    int got = 0;
+    if (get_f64(o_ut, &bufs[0], PyBUF_F_CONTIGUOUS | PyBUF_WRITABLE, n * n, "ut") < 0)
+        goto fail;
+    got = 1;
+    PyObject *o2[3] = {o_h, o_g, o_m};
+    const char *names[3] = {"obs_h", "obs_g", "trans"};
+    for (int i = 0; i < 3; i++) {
+        if (PyObject_GetBuffer(o2[i], &bufs[1 + i], PyBUF_C_CONTIGUOUS | PyBUF_ND | PyBUF_FORMAT) < 0) {
+            PyErr_Clear();
+            PyErr_Format(PyExc_ValueError, "potter_epochs: %s must be float64, C order", names[i]);
+            goto fail;
+        }
+        got++;
+        if (bufs[1 + i].itemsize != 8 || strcmp(bufs[1 + i].format, "d")
+            || bufs[1 + i].ndim != (i == 2 ? 3 : 2)) {
+            PyErr_Format(PyExc_ValueError, "potter_epochs: %s must be float64, C order", names[i]);
+            goto fail;
+        }
+    }
+    if (get_i64(o_gc, &bufs[4], n, "gcol") < 0)
+        goto fail;
+    got++;
+    if (get_i64(o_b, &bufs[5], n_ep + 1, "bounds") < 0)
+        goto fail;
+    got++;
+    Py_buffer b_ring;
+    if (get_f64(o_ring, &b_ring, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE, n_ep * n * n, "ring") < 0)
+        goto fail;
+    const Py_ssize_t n_rows = bufs[1].shape[0], n_b = bufs[2].shape[1], k_ep = bufs[3].shape[0],
+                     width = bufs[3].shape[2];
+    int ng = (int)(n - nl);
+    if (bufs[1].shape[1] != 6 || bufs[2].shape[0] != n_rows || bufs[3].shape[1] != 6 || c0 + ng > width
+        || k0 + n_ep > k_ep) {
+        PyErr_SetString(PyExc_ValueError, "potter_epochs: inconsistent obs_h, obs_g, trans shapes");
+        PyBuffer_Release(&b_ring);
+        goto fail;
+    }
+    const double *hb = (const double *)bufs[1].buf, *gb = (const double *)bufs[2].buf,
+                 *mb = (const double *)bufs[3].buf;
+    const long long *gcol = (const long long *)bufs[4].buf;
+    double *ut = (double *)bufs[0].buf, *ring = (double *)b_ring.buf;
+    const long long *bd = (const long long *)bufs[5].buf;
+    long long m_max = 0;
+    int bad_bounds = 0;
+    for (Py_ssize_t c = 0; c < n; c++)
+        if (gcol[c] >= n_b)
+            bad_bounds = 1;
+    for (Py_ssize_t e = 0; e < n_ep; e++) {
+        long long m = bd[e + 1] - bd[e];
+        if (m < 0 || bd[e] < 0 || bd[e + 1] > n_rows)
+            bad_bounds = 1;
+        if (m > 100000)
+            bad_bounds = 1;
+        if (m > m_max)
+            m_max = m;
+    }
+    long failed = -1;
+    double *work = NULL;
+    if (!bad_bounds && m_max > 0) {
+        work = (double *)malloc(sizeof(double) * (size_t)(3 * n * m_max + 2 * m_max * m_max));
+        if (!work) {
+            PyErr_NoMemory();
+            goto done;
+        }
+    }
+    if (bad_bounds) {
+        PyErr_SetString(PyExc_ValueError, "potter_epochs: bounds or gcol outside the rows");
+        goto done;
+    }
+    Py_BEGIN_ALLOW_THREADS
+    double *v = work, *uv = work ? work + n * m_max : NULL;
+    double *s = work ? work + 2 * n * m_max : NULL, *li = s ? s + m_max * m_max : NULL;
+    double *jt = li ? li + m_max * m_max : NULL;
+    int in = (int)n;
+    double one = 1.0, zero = 0.0, mone = -1.0;
+    char cN = 'N', cT = 'T', cL = 'L', cR = 'R';
+    for (Py_ssize_t e = 0; e < n_ep && failed < 0; e++) {
+        int m = (int)(bd[e + 1] - bd[e]);
+        if (m > 0) {
+            /* J^T (n, m), Fortran order: the bias part, then h_r L_k on z_G */
+            for (int r = 0; r < m; r++) {
+                const double *grow = gb + (bd[e] + r) * n_b;
+                double *dst = jt + (Py_ssize_t)r * n;
+                for (Py_ssize_t c = 0; c < n; c++)
+                    dst[c] = gcol[c] >= 0 ? grow[gcol[c]] : 0.0;
+            }
+            if (ng > 0) {
+                int six = 6, ldm = (int)width;
+                const double *lke = mb + (k0 + e) * 6 * width + c0;   /* L_k^T (ng, 6), ld W */
+                dgemm_p(&cN, &cN, &ng, &m, &six, &one, (double *)lke, &ldm,
+                        (double *)(hb + bd[e] * 6), &six, &one, jt + nl, &in);
+            }
+            /* V = U^T J^T */
+            dgemm_p(&cN, &cN, &in, &m, &in, &one, ut, &in, jt, &in, &zero, v, &in);
+            /* S = V^T V + I; L = chol(S) (lower) */
+            for (int c = 0; c < m; c++)
+                for (int r = 0; r < m; r++)
+                    s[r + c * m] = (r == c) ? 1.0 : 0.0;
+            dsyrk_p(&cL, &cT, &m, &in, &one, v, &in, &one, s, &m);   /* lower triangle */
+            int info = 0;
+            dpotrf_p(&cL, &m, s, &m, &info);
+            for (int c = 0; c < m && info == 0; c++)      /* NaN passes dpotrf's test (NaN <= 0 is false) */
+                if (!(s[c + c * m] > 0.0 && s[c + c * m] < 1e308))
+                    info = c + 1;
+            if (info != 0) {
+                failed = (long)e;
+                break;
+            }
+            for (int c = 0; c < m; c++)            /* L clean; L + I */
+                for (int r = 0; r < m; r++) {
+                    if (r < c)
+                        s[r + c * m] = 0.0;
+                    li[r + c * m] = s[r + c * m] + (r == c ? 1.0 : 0.0);
+                }
+            /* U V */
+            dgemm_p(&cT, &cN, &in, &m, &in, &one, ut, &in, v, &in, &zero, uv, &in);
+            /* X^T = V (L + I)^-T L^-1, in place of V */
+            dtrsm_p(&cR, &cL, &cT, &cN, &in, &m, &one, li, &m, v, &in);
+            dtrsm_p(&cR, &cL, &cN, &cN, &in, &m, &one, s, &m, v, &in);
+            /* U^T -= X^T (U V)^T */
+            dgemm_p(&cN, &cT, &in, &in, &m, &mone, v, &in, uv, &in, &one, ut, &in);
+        }
+        memcpy(ring + e * n * n, ut, sizeof(double) * (size_t)(n * n));
+    }
+    Py_END_ALLOW_THREADS
+done:
+    free(work);
+    PyBuffer_Release(&b_ring);
+    release(bufs, N_BUF);
+    if (PyErr_Occurred())
+        return NULL;
+    return PyLong_FromLong(failed);
+fail:
+    release(bufs, got);
+    return NULL;
+}
+
+static PyMethodDef methods[] = {
+    {"potter_epochs", potter_epochs, METH_VARARGS,
+     "potter_epochs(ut, obs_h, obs_g, trans, c0, gcol, nl, k0, bounds, ring, n, n_ep) -> -1 or "
+     "the failing epoch: "
+     "Potter's update of U^T (Fortran order, in place) by each epoch's rows, U after each epoch "
+     "written to ring."},
+    {NULL, NULL, 0, NULL}};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_potter",
+                                    "The filtered history's per-epoch Potter update, compiled.", -1,
+                                    methods};
+
+PyMODINIT_FUNC PyInit__potter(void)
+{
+    dgemm_p = (gemm_t)capsule_pointer("scipy.linalg.cython_blas", "dgemm");
+    if (!dgemm_p)
+        return NULL;
+    dtrsm_p = (trsm_t)capsule_pointer("scipy.linalg.cython_blas", "dtrsm");
+    if (!dtrsm_p)
+        return NULL;
+    dpotrf_p = (potrf_t)capsule_pointer("scipy.linalg.cython_lapack", "dpotrf");
+    if (!dpotrf_p)
+        return NULL;
+    dsyrk_p = (syrk_t)capsule_pointer("scipy.linalg.cython_blas", "dsyrk");
+    if (!dsyrk_p)
+        return NULL;
+    return PyModule_Create(&module);
+}

@@ -1,0 +1,111 @@
+"""The compiled per-epoch loop of the filtered history (pfep_graph/estimation/graph/_potter.c).
+
+It runs the same Potter update as the Python loop of filtered_potter._potter_segment, with
+each epoch's rows formed from the observation rows and the condensed transition instead of
+the condensed stack. Checked: it is built wherever a C compiler is (so that the figures of
+BENCHMARKS.md are what an install gives), both loops give the same covariances on every
+named case that takes the Potter path (1e-12 relative: the same calls, dsyrk instead of one
+dgemm for S), both equal the sequential filter (1e-9, tests/test_graph.py holds the compiled
+one on every case), and bad arguments are refused with an error, never a crash.
+"""
+from __future__ import annotations
+
+import shutil
+import sysconfig
+
+import numpy as np
+import pytest
+
+from pfep_graph.data import nominal
+from pfep_graph.estimation import graph, linearize, sequential
+from pfep_graph.estimation.graph import filtered_potter
+from pfep_graph.model.cases import get_case, named_cases
+
+
+def _compiler() -> bool:
+    cc = (sysconfig.get_config_var("CC") or "cc").split()[0]
+    return shutil.which(cc) is not None
+
+
+@pytest.fixture(scope="module")
+def nom():
+    return nominal.load()
+
+
+def test_kernel_built_where_a_compiler_is():
+    """setup.py builds the kernel as an optional extension: with a C compiler it must be
+    there (a silent fall-back would measure the slower loop)."""
+    if not _compiler():
+        pytest.skip("no C compiler: the Python loop is used (the same covariances)")
+    assert filtered_potter.compiled(), "the C compiler exists but _potter was not built"
+
+
+def _potter_cases():
+    out = []
+    for name in sorted(named_cases()):
+        c = get_case(name)
+        if not c.guidance_neglected and not c.tracking_neglected and not c.telemetry_psd_m2_s3:
+            out.append(name)
+    return out
+
+
+@pytest.mark.skipif(not filtered_potter.compiled(), reason="the compiled loop is not built")
+@pytest.mark.parametrize("name", _potter_cases())
+def test_compiled_equals_python_loop(nom, name, monkeypatch):
+    """Compiled and Python loops: every sigma at every epoch to 1e-12 relative, the final
+    joint to 1e-12 of its scale; and the compiled one equals the filter at 1e-9."""
+    ls = linearize.build(get_case(name), nom)
+    mid = ls.n_epochs // 2
+    fast = graph.filtered_covariance(ls, output_epochs=[mid])
+    monkeypatch.setattr(filtered_potter, "_potter", None)
+    slow = graph.filtered_covariance(ls, output_epochs=[mid])
+    ok = slow.sigma > 0
+    assert np.array_equal(fast.sigma > 0, ok)
+    assert np.max(np.abs(fast.sigma[ok] - slow.sigma[ok]) / slow.sigma[ok]) < 1e-12
+    for k in (mid, ls.n_epochs - 1):
+        a, b = fast.p_full[k], slow.p_full[k]
+        s = np.sqrt(np.outer(np.diag(b), np.diag(b)))
+        nz = s > 0
+        assert np.max(np.abs(a - b)[nz] / s[nz]) < 1e-12
+    res = sequential.run(ls)
+    assert np.max(np.abs(fast.sigma[ok] - res.sigma[ok]) / res.sigma[ok]) < 1e-9
+
+
+@pytest.mark.skipif(not filtered_potter.compiled(), reason="the compiled loop is not built")
+def test_kernel_refuses_bad_arguments():
+    """Wrong dtype, order or sizes: ValueError naming the argument, nothing written."""
+    k = filtered_potter._potter
+    n, m, k_ep = 3, 2, 2
+    ut = np.asfortranarray(np.eye(n))
+    h = np.ones((m, 6))
+    g = np.ones((m, 2))
+    tr = np.zeros((k_ep, 6, 9))
+    gcol = np.array([0, 1, -1], dtype=np.int64)
+    bounds = np.array([0, m], dtype=np.int64)
+    ring = np.zeros((1, n, n))
+    assert k.potter_epochs(ut, h, g, tr, 6, gcol, 2, 0, bounds, ring, n, 1) == -1   # a good call
+    with pytest.raises(ValueError, match="ut"):
+        k.potter_epochs(np.eye(n, dtype=np.float32), h, g, tr, 6, gcol, 2, 0, bounds, ring, n, 1)
+    with pytest.raises(ValueError, match="gcol"):
+        k.potter_epochs(ut, h, g, tr, 6, gcol.astype(np.int32), 2, 0, bounds, ring, n, 1)
+    with pytest.raises(ValueError, match="bounds"):
+        k.potter_epochs(ut, h, g, tr, 6, gcol, 2, 0, np.array([0, m + 5]), ring, n, 1)
+    with pytest.raises(ValueError, match="shapes"):
+        k.potter_epochs(ut, h, g, tr, 6, gcol, 2, 1, np.array([0, m, m]), np.zeros((2, n, n)), n, 2)
+    with pytest.raises(ValueError, match="ring"):
+        k.potter_epochs(ut, h, g, tr, 6, gcol, 2, 0, bounds, np.zeros((1, n, n), order="F")[:, :, :2], n, 1)
+
+
+@pytest.mark.skipif(not filtered_potter.compiled(), reason="the compiled loop is not built")
+def test_kernel_reports_an_indefinite_innovation():
+    """A NaN row makes the innovation covariance fail its Cholesky: the index of the epoch
+    comes back (the caller raises IllPosedError naming it)."""
+    k = filtered_potter._potter
+    n, m = 2, 1
+    ut = np.asfortranarray(np.eye(n))
+    h = np.zeros((2 * m, 6))
+    g = np.array([[1.0, 0.0], [np.nan, 0.0]])
+    tr = np.zeros((3, 6, 8))
+    gcol = np.array([0, 1], dtype=np.int64)
+    ring = np.zeros((2, n, n))
+    assert k.potter_epochs(ut, h, g, tr, 6, gcol, 2, 0, np.array([0, 1, 2]), ring, n, 2) == 1
