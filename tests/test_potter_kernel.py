@@ -71,9 +71,17 @@ def test_compiled_equals_python_loop(nom, name, monkeypatch):
     assert np.max(np.abs(fast.sigma[ok] - res.sigma[ok]) / res.sigma[ok]) < 1e-9
 
 
+def _call(k, ut, h, g, tr, gcol, nl, k0, bounds, n, n_ep, w=None, px=None, va=None, vp=None):
+    w = np.zeros((0, n - nl)) if w is None else w
+    px = np.zeros((n_ep, 6, 6)) if px is None else px
+    va = np.zeros((n_ep, n)) if va is None else va
+    vp = np.zeros((n_ep, w.shape[0])) if vp is None else vp
+    return k.potter_epochs(ut, h, g, tr, 6, gcol, nl, k0, bounds, w, px, va, vp, n, n_ep)
+
+
 @pytest.mark.skipif(not filtered_potter.compiled(), reason="the compiled loop is not built")
 def test_kernel_refuses_bad_arguments():
-    """Wrong dtype, order or sizes: ValueError naming the argument, nothing written."""
+    """Wrong dtype, order or sizes: ValueError naming the argument."""
     k = filtered_potter._potter
     n, m, k_ep = 3, 2, 2
     ut = np.asfortranarray(np.eye(n))
@@ -82,18 +90,19 @@ def test_kernel_refuses_bad_arguments():
     tr = np.zeros((k_ep, 6, 9))
     gcol = np.array([0, 1, -1], dtype=np.int64)
     bounds = np.array([0, m], dtype=np.int64)
-    ring = np.zeros((1, n, n))
-    assert k.potter_epochs(ut, h, g, tr, 6, gcol, 2, 0, bounds, ring, n, 1) == -1   # a good call
+    assert _call(k, ut, h, g, tr, gcol, 2, 0, bounds, n, 1) == -1      # a good call
     with pytest.raises(ValueError, match="ut"):
-        k.potter_epochs(np.eye(n, dtype=np.float32), h, g, tr, 6, gcol, 2, 0, bounds, ring, n, 1)
+        _call(k, np.eye(n, dtype=np.float32), h, g, tr, gcol, 2, 0, bounds, n, 1)
     with pytest.raises(ValueError, match="gcol"):
-        k.potter_epochs(ut, h, g, tr, 6, gcol.astype(np.int32), 2, 0, bounds, ring, n, 1)
+        _call(k, ut, h, g, tr, gcol.astype(np.int32), 2, 0, bounds, n, 1)
     with pytest.raises(ValueError, match="bounds"):
-        k.potter_epochs(ut, h, g, tr, 6, gcol, 2, 0, np.array([0, m + 5]), ring, n, 1)
+        _call(k, ut, h, g, tr, gcol, 2, 0, np.array([0, m + 5]), n, 1)
     with pytest.raises(ValueError, match="shapes"):
-        k.potter_epochs(ut, h, g, tr, 6, gcol, 2, 1, np.array([0, m, m]), np.zeros((2, n, n)), n, 2)
-    with pytest.raises(ValueError, match="ring"):
-        k.potter_epochs(ut, h, g, tr, 6, gcol, 2, 0, bounds, np.zeros((1, n, n), order="F")[:, :, :2], n, 1)
+        _call(k, ut, h, g, tr, gcol, 2, 1, np.array([0, m, m]), n, 2)
+    with pytest.raises(ValueError, match="va"):
+        _call(k, ut, h, g, tr, gcol, 2, 0, bounds, n, 1, va=np.zeros((1, n + 1)))
+    with pytest.raises(ValueError, match="obs_g"):
+        _call(k, ut, h, np.ones((m, 4))[:, ::2], tr, gcol, 2, 0, bounds, n, 1)
 
 
 @pytest.mark.skipif(not filtered_potter.compiled(), reason="the compiled loop is not built")
@@ -101,11 +110,10 @@ def test_kernel_reports_an_indefinite_innovation():
     """A NaN row makes the innovation covariance fail its Cholesky: the index of the epoch
     comes back (the caller raises IllPosedError naming it)."""
     k = filtered_potter._potter
-    n, m = 2, 1
+    n = 2
     ut = np.asfortranarray(np.eye(n))
-    h = np.zeros((2 * m, 6))
+    h = np.zeros((2, 6))
     g = np.array([[1.0, 0.0], [np.nan, 0.0]])
     tr = np.zeros((3, 6, 8))
     gcol = np.array([0, 1], dtype=np.int64)
-    ring = np.zeros((2, n, n))
-    assert k.potter_epochs(ut, h, g, tr, 6, gcol, 2, 0, np.array([0, 1, 2]), ring, n, 2) == 1
+    assert _call(k, ut, h, g, tr, gcol, 2, 0, np.array([0, 1, 2]), n, 2) == 1

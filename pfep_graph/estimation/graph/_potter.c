@@ -71,21 +71,24 @@ static int get_f64(PyObject *obj, Py_buffer *view, int flags, Py_ssize_t len, co
     return 0;
 }
 
-/* potter_epochs(ut, obs_h, obs_g, trans, c0, gcol, nl, k0, bounds, ring, n, n_ep) -> -1, or
- * the index of the epoch whose innovation covariance is not positive definite.
+/* potter_epochs(ut, obs_h, obs_g, trans, c0, gcol, nl, k0, bounds, w, px, va, vp, n, n_ep)
+ * -> -1, or the index of the epoch whose innovation covariance is not positive definite.
  *
  * Epoch k's rows on the n active columns of z are formed here, as
  * chain.condensed_rows forms them: row r = obs_g[r, gcol[c]] on every active
- * column c with gcol[c] >= 0, plus, on the last n - nl columns (z_G, the
- * columns L_k touches), h_r L_k with h_r = obs_h[r] and L_k = trans[k, :, c0:c0 + n - nl].
+ * column c with gcol[c] >= 0, plus, on the last ng = n - nl columns (z_G, the
+ * columns L_k touches), h_r L_k with h_r = obs_h[r] and L_k = trans[k, :, c0:c0 + ng].
+ * After each epoch's update the read-out of U (U U^T = P over the active columns):
+ * P_x = (L_k U_G)(L_k U_G)^T (dsyrk, mirrored: exactly symmetric), the active variances
+ * diag(U U^T) and the parked blocks' diag((W U_G)(W U_G)^T), every one a sum of squares.
  *
- * ut: (n, n) float64, Fortran order: U^T, updated in place.
+ * ut: (n, n) float64, Fortran order: U^T, updated in place (U after the last epoch).
  * obs_h: (M, 6), obs_g: (M, n_b) float64, C order: the whitened observation rows.
  * trans: (K, 6, W) float64, C order: the condensed transition M_k.
- * gcol: (n,) int64; nl: local columns first; k0: the epoch of the first call epoch.
+ * gcol: (n,) int64; nl: local columns first; k0: the epoch of the first epoch here.
  * bounds: (E + 1,) int64: epoch k0 + e's rows are obs rows bounds[e]:bounds[e + 1].
- * ring: (E, n, n) float64, C order: written with U after each epoch (U in C order
- *       is the memory of U^T in Fortran order).
+ * w: (np, ng) float64, C order: the parked blocks' W (np may be 0).
+ * px: (E, 6, 6), va: (E, n), vp: (E, np) float64, C order: written.
  */
 static int get_i64(PyObject *obj, Py_buffer *view, Py_ssize_t len, const char *what)
 {
@@ -103,7 +106,7 @@ static int get_i64(PyObject *obj, Py_buffer *view, Py_ssize_t len, const char *w
     return 0;
 }
 
-#define N_BUF 6
+#define N_BUF 10
 
 static void release(Py_buffer *views, int n_views)
 {
@@ -113,10 +116,10 @@ static void release(Py_buffer *views, int n_views)
 
 static PyObject *potter_epochs(PyObject *self, PyObject *args)
 {
-    PyObject *o_ut, *o_h, *o_g, *o_m, *o_gc, *o_b, *o_ring;
+    PyObject *o_ut, *o_h, *o_g, *o_m, *o_gc, *o_b, *o_w, *o_px, *o_va, *o_vp;
     Py_ssize_t c0, nl, k0, n, n_ep;
-    if (!PyArg_ParseTuple(args, "OOOOnOnnOOnn", &o_ut, &o_h, &o_g, &o_m, &c0, &o_gc, &nl, &k0, &o_b,
-                          &o_ring, &n, &n_ep))
+    if (!PyArg_ParseTuple(args, "OOOOnOnnOOOOOnn", &o_ut, &o_h, &o_g, &o_m, &c0, &o_gc, &nl, &k0, &o_b,
+                          &o_w, &o_px, &o_va, &o_vp, &n, &n_ep))
         return NULL;
     if (n <= 0 || n_ep < 0 || n > 100000 || nl < 0 || nl > n || k0 < 0 || c0 < 0) {
         PyErr_SetString(PyExc_ValueError, "potter_epochs: bad sizes");
@@ -127,9 +130,9 @@ static PyObject *potter_epochs(PyObject *self, PyObject *args)
     if (get_f64(o_ut, &bufs[0], PyBUF_F_CONTIGUOUS | PyBUF_WRITABLE, n * n, "ut") < 0)
         goto fail;
     got = 1;
-    PyObject *o2[3] = {o_h, o_g, o_m};
-    const char *names[3] = {"obs_h", "obs_g", "trans"};
-    for (int i = 0; i < 3; i++) {
+    PyObject *o2[4] = {o_h, o_g, o_m, o_w};
+    const char *names[4] = {"obs_h", "obs_g", "trans", "w"};
+    for (int i = 0; i < 4; i++) {
         if (PyObject_GetBuffer(o2[i], &bufs[1 + i], PyBUF_C_CONTIGUOUS | PyBUF_ND | PyBUF_FORMAT) < 0) {
             PyErr_Clear();
             PyErr_Format(PyExc_ValueError, "potter_epochs: %s must be float64, C order", names[i]);
@@ -142,65 +145,66 @@ static PyObject *potter_epochs(PyObject *self, PyObject *args)
             goto fail;
         }
     }
-    if (get_i64(o_gc, &bufs[4], n, "gcol") < 0)
+    if (get_i64(o_gc, &bufs[5], n, "gcol") < 0)
         goto fail;
     got++;
-    if (get_i64(o_b, &bufs[5], n_ep + 1, "bounds") < 0)
+    if (get_i64(o_b, &bufs[6], n_ep + 1, "bounds") < 0)
         goto fail;
     got++;
-    Py_buffer b_ring;
-    if (get_f64(o_ring, &b_ring, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE, n_ep * n * n, "ring") < 0)
-        goto fail;
     const Py_ssize_t n_rows = bufs[1].shape[0], n_b = bufs[2].shape[1], k_ep = bufs[3].shape[0],
-                     width = bufs[3].shape[2];
-    int ng = (int)(n - nl);
+                     width = bufs[3].shape[2], n_p = bufs[4].shape[0];
+    int ng = (int)(n - nl), np_ = (int)n_p;
+    if (get_f64(o_px, &bufs[7], PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE, n_ep * 36, "px") < 0)
+        goto fail;
+    got++;
+    if (get_f64(o_va, &bufs[8], PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE, n_ep * n, "va") < 0)
+        goto fail;
+    got++;
+    if (get_f64(o_vp, &bufs[9], PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE, n_ep * n_p, "vp") < 0)
+        goto fail;
+    got++;
     if (bufs[1].shape[1] != 6 || bufs[2].shape[0] != n_rows || bufs[3].shape[1] != 6 || c0 + ng > width
-        || k0 + n_ep > k_ep) {
-        PyErr_SetString(PyExc_ValueError, "potter_epochs: inconsistent obs_h, obs_g, trans shapes");
-        PyBuffer_Release(&b_ring);
+        || k0 + n_ep > k_ep || (n_p > 0 && bufs[4].shape[1] != ng)) {
+        PyErr_SetString(PyExc_ValueError, "potter_epochs: inconsistent obs_h, obs_g, trans, w shapes");
         goto fail;
     }
     const double *hb = (const double *)bufs[1].buf, *gb = (const double *)bufs[2].buf,
-                 *mb = (const double *)bufs[3].buf;
-    const long long *gcol = (const long long *)bufs[4].buf;
-    double *ut = (double *)bufs[0].buf, *ring = (double *)b_ring.buf;
-    const long long *bd = (const long long *)bufs[5].buf;
+                 *mb = (const double *)bufs[3].buf, *wb = (const double *)bufs[4].buf;
+    const long long *gcol = (const long long *)bufs[5].buf, *bd = (const long long *)bufs[6].buf;
+    double *ut = (double *)bufs[0].buf, *px = (double *)bufs[7].buf, *va = (double *)bufs[8].buf,
+           *vp = (double *)bufs[9].buf;
     long long m_max = 0;
-    int bad_bounds = 0;
+    int bad = 0;
     for (Py_ssize_t c = 0; c < n; c++)
         if (gcol[c] >= n_b)
-            bad_bounds = 1;
+            bad = 1;
     for (Py_ssize_t e = 0; e < n_ep; e++) {
         long long m = bd[e + 1] - bd[e];
-        if (m < 0 || bd[e] < 0 || bd[e + 1] > n_rows)
-            bad_bounds = 1;
-        if (m > 100000)
-            bad_bounds = 1;
+        if (m < 0 || m > 100000 || bd[e] < 0 || bd[e + 1] > n_rows)
+            bad = 1;
         if (m > m_max)
             m_max = m;
     }
-    long failed = -1;
-    double *work = NULL;
-    if (!bad_bounds && m_max > 0) {
-        work = (double *)malloc(sizeof(double) * (size_t)(3 * n * m_max + 2 * m_max * m_max));
-        if (!work) {
-            PyErr_NoMemory();
-            goto done;
-        }
-    }
-    if (bad_bounds) {
+    if (bad) {
         PyErr_SetString(PyExc_ValueError, "potter_epochs: bounds or gcol outside the rows");
-        goto done;
+        goto fail;
     }
+    size_t nwork = (size_t)(3 * n * m_max + 2 * m_max * m_max + 6 * n + n * (n_p > 0 ? n_p : 1));
+    double *work = (double *)malloc(sizeof(double) * nwork);
+    if (!work) {
+        PyErr_NoMemory();
+        goto fail;
+    }
+    long failed = -1;
     Py_BEGIN_ALLOW_THREADS
-    double *v = work, *uv = work ? work + n * m_max : NULL;
-    double *s = work ? work + 2 * n * m_max : NULL, *li = s ? s + m_max * m_max : NULL;
-    double *jt = li ? li + m_max * m_max : NULL;
-    int in = (int)n;
+    double *v = work, *uv = work + n * m_max, *s = work + 2 * n * m_max, *li = s + m_max * m_max;
+    double *jt = li + m_max * m_max, *yt = jt + n * m_max, *st = yt + 6 * n;
+    int in = (int)n, six = 6, ldm = (int)width, ldg = ng > 0 ? ng : 1;
     double one = 1.0, zero = 0.0, mone = -1.0;
-    char cN = 'N', cT = 'T', cL = 'L', cR = 'R';
-    for (Py_ssize_t e = 0; e < n_ep && failed < 0; e++) {
+    char cN = 'N', cT = 'T', cL = 'L', cR = 'R', cU = 'U';
+    for (Py_ssize_t e = 0; e < n_ep; e++) {
         int m = (int)(bd[e + 1] - bd[e]);
+        const double *lke = mb + (k0 + e) * 6 * width + c0;       /* L_k^T (ng, 6), ld W */
         if (m > 0) {
             /* J^T (n, m), Fortran order: the bias part, then h_r L_k on z_G */
             for (int r = 0; r < m; r++) {
@@ -209,19 +213,16 @@ static PyObject *potter_epochs(PyObject *self, PyObject *args)
                 for (Py_ssize_t c = 0; c < n; c++)
                     dst[c] = gcol[c] >= 0 ? grow[gcol[c]] : 0.0;
             }
-            if (ng > 0) {
-                int six = 6, ldm = (int)width;
-                const double *lke = mb + (k0 + e) * 6 * width + c0;   /* L_k^T (ng, 6), ld W */
+            if (ng > 0)
                 dgemm_p(&cN, &cN, &ng, &m, &six, &one, (double *)lke, &ldm,
                         (double *)(hb + bd[e] * 6), &six, &one, jt + nl, &in);
-            }
             /* V = U^T J^T */
             dgemm_p(&cN, &cN, &in, &m, &in, &one, ut, &in, jt, &in, &zero, v, &in);
-            /* S = V^T V + I; L = chol(S) (lower) */
+            /* S = V^T V + I (lower triangle); L = chol(S) */
             for (int c = 0; c < m; c++)
                 for (int r = 0; r < m; r++)
                     s[r + c * m] = (r == c) ? 1.0 : 0.0;
-            dsyrk_p(&cL, &cT, &m, &in, &one, v, &in, &one, s, &m);   /* lower triangle */
+            dsyrk_p(&cL, &cT, &m, &in, &one, v, &in, &one, s, &m);
             int info = 0;
             dpotrf_p(&cL, &m, s, &m, &info);
             for (int c = 0; c < m && info == 0; c++)      /* NaN passes dpotrf's test (NaN <= 0 is false) */
@@ -245,15 +246,39 @@ static PyObject *potter_epochs(PyObject *self, PyObject *args)
             /* U^T -= X^T (U V)^T */
             dgemm_p(&cN, &cT, &in, &in, &m, &mone, v, &in, uv, &in, &one, ut, &in);
         }
-        memcpy(ring + e * n * n, ut, sizeof(double) * (size_t)(n * n));
+        /* read-out: U_G^T = ut[:, nl:] (n, ng), ld n */
+        double *pe = px + e * 36;
+        if (ng > 0) {
+            dgemm_p(&cN, &cN, &in, &six, &ng, &one, ut + nl * n, &in, (double *)lke, &ldm, &zero, yt, &in);
+            dsyrk_p(&cU, &cT, &six, &in, &one, yt, &in, &zero, pe, &six);
+            for (int c = 0; c < 6; c++)
+                for (int r = c + 1; r < 6; r++)
+                    pe[r + c * 6] = pe[c + r * 6];
+        } else {
+            for (int i = 0; i < 36; i++)
+                pe[i] = 0.0;
+        }
+        for (Py_ssize_t c = 0; c < n; c++) {
+            const double *col = ut + c * n;
+            double acc = 0.0;
+            for (Py_ssize_t j = 0; j < n; j++)
+                acc += col[j] * col[j];
+            va[e * n + c] = acc;
+        }
+        if (np_ > 0) {
+            dgemm_p(&cN, &cN, &in, &np_, &ng, &one, ut + nl * n, &in, (double *)wb, &ldg, &zero, st, &in);
+            for (int p = 0; p < np_; p++) {
+                const double *col = st + (Py_ssize_t)p * n;
+                double acc = 0.0;
+                for (Py_ssize_t j = 0; j < n; j++)
+                    acc += col[j] * col[j];
+                vp[e * n_p + p] = acc;
+            }
+        }
     }
     Py_END_ALLOW_THREADS
-done:
     free(work);
-    PyBuffer_Release(&b_ring);
-    release(bufs, N_BUF);
-    if (PyErr_Occurred())
-        return NULL;
+    release(bufs, got);
     return PyLong_FromLong(failed);
 fail:
     release(bufs, got);
@@ -262,10 +287,9 @@ fail:
 
 static PyMethodDef methods[] = {
     {"potter_epochs", potter_epochs, METH_VARARGS,
-     "potter_epochs(ut, obs_h, obs_g, trans, c0, gcol, nl, k0, bounds, ring, n, n_ep) -> -1 or "
-     "the failing epoch: "
-     "Potter's update of U^T (Fortran order, in place) by each epoch's rows, U after each epoch "
-     "written to ring."},
+     "potter_epochs(ut, obs_h, obs_g, trans, c0, gcol, nl, k0, bounds, w, px, va, vp, n, n_ep) -> "
+     "-1 or the failing epoch: Potter's update of U^T (Fortran order, in place) by each epoch's "
+     "rows, and the read-out after each epoch into px, va, vp."},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_potter",

@@ -51,7 +51,6 @@ except ImportError:                                   # pragma: no cover - a bui
     _potter = None
 
 _RING = 16    # epochs whose square roots are kept for one batched read-out (16 x 54 x 54: in L2)
-_RING_COMPILED = 48   # the same for the compiled loop (one call of the kernel a ring: fewer, longer calls)
 _GAP = 64     # epochs without a block's rows after which the block is parked
 _MERGE = 16   # epochs within which changes of the active set are made at once
 _CHUNK = 64   # epochs whose rows are gathered at once (64 x 16 rows x 54 x 8 B: in L2)
@@ -208,7 +207,7 @@ def potter_history(cs, rows, trans, sub, u_g, prior_sigma, outs):
         seg = _Segment(blocks, act, parked, sub, lk, p_x, nz, (k0, k1))
         if rows is None:                              # the compiled loop forms the rows itself
             ua = _compiled_segment(cs, trans, bounds[k0:k1 + 1], ua, seg, outs, pz)
-            seg.store(var_z)
+            seg.store(var_z, p_x_done=True)
             continue
         for c0 in range(k0, k1, _CHUNK):              # rows gathered by chunks (in L2)
             c1 = min(c0 + _CHUNK, k1)
@@ -235,7 +234,7 @@ class _Segment:
         self.t = [parked[b][1] for b in pb]
         self.c = np.concatenate([np.einsum("ij,ij->i", t, t) for t in self.t]) if pb else np.zeros(0)
         self.lk, self.p_x, self.k0, self.nz = lk, p_x, k0, nz
-        self.y = np.empty((k1 - k0, 6, self.cols.size))
+        self.y = np.empty((k1 - k0, 6, self.cols.size)) if _potter is None else None
         self.va = np.empty((k1 - k0, self.cols.size))
         self.vp = np.empty((k1 - k0, self.pcols.size))
 
@@ -248,9 +247,10 @@ class _Segment:
             s = np.matmul(self.w, ug)
             self.vp[i0:i1] = np.einsum("kij,kij->ki", s, s)
 
-    def store(self, var_z: np.ndarray):
+    def store(self, var_z: np.ndarray, p_x_done: bool = False):
         k0, k1 = self.k0, self.k0 + self.va.shape[0]
-        np.matmul(self.y, np.swapaxes(self.y, 1, 2), out=self.p_x[k0:k1])     # exactly symmetric
+        if not p_x_done:
+            np.matmul(self.y, np.swapaxes(self.y, 1, 2), out=self.p_x[k0:k1])     # exactly symmetric
         var_z[k0:k1, self.cols] = self.va
         if self.pcols.size:
             var_z[k0:k1, self.pcols] = self.vp + self.c
@@ -315,34 +315,31 @@ def _compiled_segment(cs, trans, bounds, ua, seg: _Segment, outs, joint):
     """The epochs of a segment by the compiled loop (``_potter.c``: the calls of
     :func:`_potter_segment`, in the same order, each epoch's rows on the active
     columns formed from ``cs.obs_h``, ``cs.obs_g`` and ``trans`` as
-    :func:`.chain.condensed_rows` forms them), a ring of epochs a call; a call
-    also ends at an epoch whose joint is asked for. ``bounds`` the segment's
-    epoch bounds in the observation rows (n_ep + 1,); returns U_a after it."""
+    :func:`.chain.condensed_rows` forms them, and the read-out of
+    :meth:`_Segment.read` after each epoch, into the segment's arrays and P_x);
+    one call for the segment, or more where a joint is asked for (U then).
+    ``bounds`` the segment's epoch bounds in the observation rows (n_ep + 1,);
+    returns U_a after it."""
     n_ep, n_a = bounds.size - 1, ua.shape[0]
     k0 = seg.k0
     ob = 6 if cs.x0_free else 0
     ut = np.array(ua.T, order="F")                     # U^T, Fortran order (its own memory)
-    ring = np.empty((min(_RING_COMPILED, max(n_ep, 1)), n_a, n_a))
     gcol = (seg.cols - ob).astype(np.int64)            # obs_g column of each active column (-1: x_0)
     gcol[gcol < 0] = -1
     c0 = 0 if cs.x0_free else 6
     h = np.ascontiguousarray(cs.obs_h, dtype=float)
     g = np.ascontiguousarray(cs.obs_g, dtype=float)
     m = np.ascontiguousarray(trans, dtype=float)
+    w = np.ascontiguousarray(seg.w, dtype=float)
     bnd = np.asarray(bounds, dtype=np.int64)
-    want = sorted(k - k0 for k in outs if k0 <= k < k0 + n_ep)
+    cuts = sorted({k - k0 + 1 for k in outs if k0 <= k < k0 + n_ep} | {n_ep})
     i = 0
-    while i < n_ep:
-        j = min(n_ep, i + ring.shape[0])
-        nxt = next((e for e in want if e >= i), None)
-        if nxt is not None and nxt < j:
-            j = nxt + 1
-        bad = _potter.potter_epochs(ut, h, g, m, c0, gcol, seg.nl, k0 + i, bnd[i:j + 1], ring[:j - i],
-                                    n_a, j - i)
+    for j in cuts:
+        bad = _potter.potter_epochs(ut, h, g, m, c0, gcol, seg.nl, k0 + i, bnd[i:j + 1], w,
+                                    seg.p_x[k0 + i:k0 + j], seg.va[i:j], seg.vp[i:j], n_a, j - i)
         if bad >= 0:
             raise IllPosedError(f"innovation covariance at epoch {k0 + i + bad} is not positive definite")
         if k0 + j - 1 in outs:
-            joint[k0 + j - 1] = seg.joint(ring[j - i - 1])
-        seg.read(i, j, ring[:j - i])
+            joint[k0 + j - 1] = seg.joint(ut.T)
         i = j
     return np.ascontiguousarray(ut.T)
