@@ -140,6 +140,9 @@ def test_fitted_moments_against_sampled_least_squares_residuals():
     r = np.linalg.qr(np.vstack([jac, np.eye(p)]), mode="r")
     q = jac @ np.linalg.inv(r)
     var_sum, lag_sum = adequacy.fitted_moments(q)
+    # the same moments from J and R without forming Q (what reconstruct computes): the
+    # algebra of Q^T 1 = R^-T J^T 1 and Q_i . Q_i+1 = J_i P J_i+1^T, P = (R^T R)^-1
+    np.testing.assert_allclose(adequacy.fitted_moments_from_rows(jac, r), (var_sum, lag_sum), rtol=1e-12)
     x_true = rng.normal(size=(20000, p))
     y = x_true @ jac.T + rng.normal(size=(20000, n))
     a = np.vstack([jac, np.eye(p)])

@@ -52,6 +52,21 @@ def fitted_moments(q_rows: np.ndarray) -> tuple:
     return float(n - s @ s), float(-np.sum(q_rows[:-1] * q_rows[1:]))
 
 
+def fitted_moments_from_rows(j_rows: np.ndarray, r: np.ndarray, p: np.ndarray | None = None) -> tuple:
+    """:func:`fitted_moments` from the channel's rows of J (time order, (n, n_z))
+    and R (n_z, n_z, upper triangular) without forming Q = J R^-1 (a triangular
+    solve with every row of the flight): Q^T 1 = R^-T (J^T 1), and
+    sum_i Q_i . Q_i+1 = sum(P * (J[:-1]^T J[1:])) with P = R^-1 R^-T (``p``, if
+    already formed, for several channels of one fit)."""
+    from scipy.linalg import solve_triangular
+    n = j_rows.shape[0]
+    s = solve_triangular(r, j_rows.sum(axis=0), trans="T", check_finite=False)
+    if p is None:
+        rinv = solve_triangular(r, np.eye(r.shape[0]), check_finite=False)
+        p = rinv @ rinv.T
+    return float(n - s @ s), float(-np.sum(p * (j_rows[:-1].T @ j_rows[1:])))
+
+
 def channel_statistics(z_sorted: np.ndarray, moments: tuple | None = None) -> dict:
     """Mean and serial-correlation statistics of one channel's whitened
     residuals in time order, (n,): ``{"n", "mean", "mean_stat", "mean_p",

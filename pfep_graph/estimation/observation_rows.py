@@ -42,9 +42,10 @@ def channel_kinds(flight: Flight) -> np.ndarray:
 
 def own_codes(flight: Flight) -> np.ndarray:
     """Measurement-bias code of every row (the x-axis bias of a GNSS fix's rows)."""
-    et = np.array([FIX_BIAS_TYPES[k][0] if k in FIX_KINDS else KINDS[k][0] for k in flight.radar_kind],
+    kinds, inv = np.unique(np.asarray(flight.radar_kind), return_inverse=True)
+    et = np.array([FIX_BIAS_TYPES[k][0] if k in FIX_KINDS else KINDS[k][0] for k in kinds.tolist()],
                   dtype=int)
-    return flight.radar_station * 100 + et
+    return flight.radar_station * 100 + et[inv.reshape(-1)]
 
 
 def velocity_quantisation(flight: Flight) -> Flight:
@@ -118,11 +119,13 @@ class RadarGroups:
     def __init__(self, flight, frame):
         self.rot = np.swapaxes(frame.li_R_ecef(flight.radar_t_s), -1, -2)
         self.w = flight.radar_w           # whitening rows of GNSS fix rows (None: no fix)
-        self.groups = []
-        for num in np.unique(flight.radar_station):
-            at = flight.radar_station == num
-            for kind in np.unique(flight.radar_kind[at]):
-                self.groups.append((int(num), str(kind), np.nonzero(at & (flight.radar_kind == kind))[0]))
+        kinds, k_inv = np.unique(np.asarray(flight.radar_kind), return_inverse=True)
+        stations, s_inv = np.unique(flight.radar_station, return_inverse=True)
+        code = s_inv.reshape(-1) * kinds.size + k_inv.reshape(-1)    # station, then observable order
+        order = np.argsort(code, kind="stable")
+        codes, start = np.unique(code[order], return_index=True)
+        self.groups = [(int(stations[c // kinds.size]), str(kinds[c % kinds.size]), order[a:b])
+                       for c, a, b in zip(codes.tolist(), start, list(start[1:]) + [order.size])]
 
 
 def radar_model(flight, x, b, ng, sig, trk_index, obs_epoch, frame, jacobians: bool,

@@ -222,8 +222,7 @@ def _setup(flight: Flight, case: Case, grid_s: float, extra=(), receivers=()) ->
         g_scale = float(case.g_sensitive_scale)
     coef = coefficient_scale(case, g_scale)
     ep, obs_sample = _epochs(flight, grid_s)
-    ep_index = {int(k): j for j, k in enumerate(ep)}
-    obs_epoch = np.array([ep_index[int(k)] for k in obs_sample])
+    obs_epoch = np.searchsorted(ep, obs_sample)          # every radar sample is an epoch
     # the state at liftoff is known: the pad, turning with the Earth
     r0 = flight.frame.r_pad_li_m
     x0 = np.hstack([r0, np.cross(flight.frame.omega_li_rad_s, r0)])
@@ -426,7 +425,7 @@ def candidate_reductions(fit: _Fit, st: _FitState, stations) -> tuple:
 
 
 def _channel_moments(st: _FitState, chans) -> dict | None:
-    """Null moments of each channel's fitted residuals (adequacy.fitted_moments)
+    """Null moments of each channel's fitted residuals (adequacy.fitted_moments_from_rows)
     from the final elimination: Q = J R^-1 with J the condensed, whitened rows
     of the used measurements on z = (x_0 if free, estimated biases). None for
     noisy dynamics (the states are not functions of z)."""
@@ -442,11 +441,12 @@ def _channel_moments(st: _FitState, chans) -> dict | None:
     n_obs = cs.obs_epoch.size
     n_z = bn.r_zz.shape[0]
     jac = stack[stack.shape[0] - n_obs:, :n_z]                 # [x_0 | B estimated first]
-    q = solve_triangular(bn.r_zz, jac.T, trans="T", check_finite=False).T
     used = np.nonzero(st.used)[0]
     row_of = np.empty(st.used.size, dtype=int)                  # flight index -> condensed row
     row_of[used[np.argsort(st.ls.obs_epoch, kind="stable")]] = np.arange(n_obs)
-    return {key: adequacy.fitted_moments(q[row_of[idx]]) for key, _, idx in chans}
+    rinv = solve_triangular(bn.r_zz, np.eye(n_z), check_finite=False)
+    p = rinv @ rinv.T
+    return {key: adequacy.fitted_moments_from_rows(jac[row_of[idx]], bn.r_zz, p) for key, _, idx in chans}
 
 
 def _assess(fit: _Fit, st: _FitState, rec: Reconstruction, alpha: float) -> dict:
