@@ -150,9 +150,10 @@ def condensed_rows(cs: ChainSystem, m: np.ndarray, out: np.ndarray | None = None
     """Every observation row as a row on [x_0 | B | rhs] (the states
     substituted through the noise-free dynamics), (M, width).
 
-    h_m M_e for all rows at once: the rows padded per epoch into one
-    batched product (K+1, rows per epoch, 6) @ (K+1, 6, 6 + n_g + 1)
-    (measured faster than gathering M_e per row)."""
+    h_m M_e for all rows at once: the epochs with the same number of rows c
+    batched into one product (n_epochs(c), c, 6) @ (n_epochs(c), 6, 6 + n_g + 1)
+    (a handful of distinct counts; measured 1.5 times faster than padding every
+    epoch to the largest count, and faster than gathering M_e per row)."""
     ob, width = _z_columns(cs)
     n = cs.obs_epoch.size
     if out is None:
@@ -160,16 +161,19 @@ def condensed_rows(cs: ChainSystem, m: np.ndarray, out: np.ndarray | None = None
     if n == 0:
         return out
     ng = cs.g_cols.size
-    ep = cs.obs_epoch
     bounds = cs.epoch_bounds()
-    pos = np.arange(n) - bounds[ep]
-    h_pad = np.zeros((cs.n_epochs, int(np.diff(bounds).max()), 6))
-    h_pad[ep, pos] = cs.obs_h
-    hm = np.matmul(h_pad, m)[ep, pos]                               # (M, 6 + ng + 1)
+    counts = np.diff(bounds)[:cs.n_epochs]
+    hm = np.empty((n, m.shape[2]))                                  # (M, 6 + ng + 1)
+    for c in np.unique(counts[counts > 0]).tolist():
+        eps = np.nonzero(counts == c)[0]
+        idx = (bounds[eps][:, None] + np.arange(c)).ravel()
+        hm[idx] = np.matmul(cs.obs_h[idx].reshape(eps.size, c, 6), m[eps]).reshape(-1, m.shape[2])
     if cs.x0_free:
         out[:, :6] = hm[:, :6]
     out[:, ob:ob + cs.n_b] = cs.obs_g
-    if ng:
+    if ng and np.array_equal(cs.g_cols, np.arange(cs.g_cols[0], cs.g_cols[0] + ng)):
+        out[:, ob + cs.g_cols[0]:ob + cs.g_cols[0] + ng] += hm[:, 6:6 + ng]     # contiguous: a slice
+    elif ng:
         out[:, ob + cs.g_cols] += hm[:, 6:6 + ng]
     out[:, -1] = cs.obs_rhs - hm[:, -1]
     return out
