@@ -31,7 +31,8 @@ machine under different loads). ``mission_gnss``: ``mission_run`` the whole of
 information form included, into a temporary folder), ``mission_graph`` and
 ``mission_filter`` the two estimators on that mission's case (as ``graph`` and
 ``filter`` above). Monte Carlo: ``pfep-graph montecarlo --runs 100``
-with 2 workers, wall clock, idle only.
+with 2 workers, idle only: wall clock, the CPU time of the command and every
+process it started per flight, and the runs' own mean ``seconds`` in their worker.
 
 Jobs are measured in groups, each group in a fresh worker
 process (``--worker``), once on the idle machine and once while a CPU-bound
@@ -336,17 +337,30 @@ def _ratios(times: dict) -> dict:
     return out
 
 
-def montecarlo_wall(runs: int, workers: int) -> float:
+def montecarlo_wall(runs: int, workers: int) -> dict:
+    """Wall clock of ``pfep-graph montecarlo`` (a fresh process: cluster start, worker
+    imports and the results file included) and the CPU time of that process and
+    everything it started (scheduler, nannies, workers), per flight; and the mean of the
+    runs' own ``seconds`` (simulate, reconstruct, compare, inside a worker)."""
     import tempfile
+
+    import h5py
     with tempfile.TemporaryDirectory() as tmp:
+        out = os.path.join(tmp, "mc")
+        c0 = os.times()
         t0 = time.perf_counter()
         p = subprocess.run([sys.executable, "-m", "pfep_graph.cli", "montecarlo", "--runs", str(runs),
-                            "--workers", str(workers), "--out", os.path.join(tmp, "mc"), "--quiet"],
+                            "--workers", str(workers), "--out", out, "--quiet"],
                            capture_output=True, text=True)
         wall = time.perf_counter() - t0
-    if p.returncode != 0:
-        raise RuntimeError(f"montecarlo failed:\n{p.stderr[-3000:]}")
-    return wall
+        c1 = os.times()
+        if p.returncode != 0:
+            raise RuntimeError(f"montecarlo failed:\n{p.stderr[-3000:]}")
+        with h5py.File(out, "r") as f:
+            per_run = [float(g.attrs["seconds"]) for g in f.values()]
+    cpu = (c1.children_user - c0.children_user) + (c1.children_system - c0.children_system)
+    return {"wall_s": wall, "cpu_s": cpu, "cpu_per_flight_s": cpu / runs,
+            "run_seconds_mean": statistics.mean(per_run)}
 
 
 def print_table(cond: str, group: str, res: dict):
@@ -433,15 +447,20 @@ def main(argv=None):
             print(f"peak memory {group}/{job}: process peak {m['peak_mb']:.0f} MB, "
                   f"{m['job_peak_increment_mb']:.0f} MB beyond the set-up")
     if args.montecarlo:
-        walls, loads = [], []
+        mcs, loads = [], []
         for _ in range(2):
-            walls.append(montecarlo_wall(100, 2))
             loads.append(os.getloadavg()[0])
-        out["montecarlo_100_flights_2_workers_s"] = walls
-        out["montecarlo_load_average_1min_after"] = loads
-        print(f"Monte Carlo 100 flights, 2 workers: {', '.join(f'{w:.1f}' for w in walls)} s wall "
-              f"(1-min load average after each: {', '.join(f'{x:.2f}' for x in loads)}; this "
-              "script's own processes give about 2)")
+            mcs.append(montecarlo_wall(100, 2))
+        out["montecarlo_100_flights_2_workers_s"] = [m["wall_s"] for m in mcs]
+        out["montecarlo_100_flights_2_workers"] = mcs
+        out["montecarlo_load_average_1min_before"] = loads
+        walls = ", ".join(f"{m['wall_s']:.1f}" for m in mcs)
+        cpus = ", ".join(f"{m['cpu_per_flight_s']:.3f}" for m in mcs)
+        runs_s = ", ".join(f"{m['run_seconds_mean']:.3f}" for m in mcs)
+        print(f"Monte Carlo 100 flights, 2 workers: {walls} s wall; CPU of the command and its "
+              f"workers {cpus} s per flight (a run's own seconds in its worker: {runs_s} s mean; "
+              f"1-min load average before each: {', '.join(f'{x:.2f}' for x in loads)}; the "
+              "workers give about 2)")
     out["machine"]["load_average_end"] = os.getloadavg()
     with open(args.json, "w") as fh:
         json.dump(out, fh, indent=1)

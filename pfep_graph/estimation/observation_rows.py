@@ -19,6 +19,7 @@ from ..physics.observables import (
     FIX_KINDS,
     KINDS,
     Site,
+    StationGeometry,
     observe,
     observe_fix,
     wrap_angle,
@@ -147,6 +148,7 @@ def radar_model(flight, x, b, ng, sig, trk_index, obs_epoch, frame, jacobians: b
     def value(code):          # a tracking parameter's current value (SI), 0 if not in the case
         return b[ng + trk_index[code]] * sig[ng + trk_index[code]] if code in trk_index else 0.0
 
+    shared = (None, None, None)           # (station, times, StationGeometry) of the last group
     for st, kind, sel in groups.groups:
         if kind in FIX_KINDS:
             fix_model(flight, x, value, kind, st, sel, obs_epoch, frame, groups, trk_index, resid,
@@ -156,9 +158,13 @@ def radar_model(flight, x, b, ng, sig, trk_index, obs_epoch, frame, jacobians: b
         loc = np.array([value(100 * st + lt) for lt in (7, 8, 9)])
         clock = value(100 * st + 10) if 100 * st + 10 in trk_index else None
         rate = KINDS[kind][2] and clock is not None     # a rate's clock term needs the acceleration
+        t_sel = flight.radar_t_s[sel]
+        if shared[0] != st or not np.array_equal(shared[1], t_sel):   # its observables at the
+            shared = (st, t_sel, StationGeometry(t_sel, x[obs_epoch[sel]], site, frame,  # same times
+                                                 loc_err_m=loc, ecef_R_li=groups.rot[sel]))
         ob = observe(kind, flight.radar_t_s[sel], x[obs_epoch[sel]], site, frame, loc_err_m=loc,
                      bias=value(100 * st + KINDS[kind][0]), clock_s=None if rate else clock,
-                     jacobians=jacobians, ecef_R_li=groups.rot[sel],
+                     jacobians=jacobians, ecef_R_li=groups.rot[sel], geometry=shared[2],
                      accel_li_m_s2=accel_li(flight, x[obs_epoch[sel]], sel) if rate else None)
         if rate:          # y + y_dot dt; partials at dt = 0 (dt's own terms are second order)
             ob.y = ob.y + ob.g_clock * clock

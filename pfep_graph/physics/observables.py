@@ -274,8 +274,9 @@ def _time_derivative(base: str, is_rate: bool, grad, hess_pd, pd, accel_li_m_s2,
     return ydot
 
 
-def _state_partials(base: str, obs_R_ecef, ecef_R_li, dy_dp, dy_dpd):
-    """H = d y / d x_li (M, 6) from the partials on p and p_dot."""
+def _state_maps(base: str, obs_R_ecef, ecef_R_li):
+    """d p / d r, d p_dot / d r, d p_dot / d v (each (M, 3, 3)): the same for every
+    observable of one frame (topocentric or inertial) at the same rows."""
     m_p_r = np.einsum("mij,mjk->mik", obs_R_ecef, ecef_R_li)          # dp/dr
     if base in _INERTIAL_BASES:
         m_pd_r = np.zeros_like(m_p_r)                                   # inertial relative velocity
@@ -285,14 +286,20 @@ def _state_partials(base: str, obs_R_ecef, ecef_R_li, dy_dp, dy_dpd):
                        [0.0, 0.0, 0.0]])
         m_pd_r = -np.einsum("mij,jk,mkl->mil", obs_R_ecef, wx, ecef_R_li, optimize=True)
         m_pd_v = m_p_r
+    return m_p_r, m_pd_r, m_pd_v
+
+
+def _state_partials(maps, dy_dp, dy_dpd):
+    """H = d y / d x_li (M, 6) from the partials on p and p_dot (``maps``: :func:`_state_maps`)."""
+    m_p_r, m_pd_r, m_pd_v = maps
     h_r = np.einsum("mi,mij->mj", dy_dp, m_p_r) + np.einsum("mi,mij->mj", dy_dpd, m_pd_r)
     h_v = np.einsum("mi,mij->mj", dy_dpd, m_pd_v)
     return np.hstack([h_r, h_v])
 
 
-def _location_partials(base: str, lat_t, h_t, m_rad, n_rad, a_enu, obs_R_ecef, p, pd, dy_dp,
-                       dy_dpd):
-    """G = d y / d (north, east, up) location errors (M, 3). The origin moves
+def _location_maps(base: str, lat_t, h_t, m_rad, n_rad, a_enu, obs_R_ecef, p, pd):
+    """d p / d (north, east, up) and d p_dot / d (north, east, up) (each (M, 3, 3)),
+    the same for every observable of one frame at the same rows. The origin moves
     by (n, e, u) and, for topocentric observables, the ENU axes turn with
     latitude and longitude."""
     # d r_s / d(n, e, u), exact at the true location: d r/d lat = (M + h) n,
@@ -314,12 +321,62 @@ def _location_partials(base: str, lat_t, h_t, m_rad, n_rad, a_enu, obs_R_ecef, p
             d_lon = np.hstack([sl * n_ - cl * u_, -sl * e_, cl * e_]) / n_rad
             out[:, :, 0] += d_lat
             out[:, :, 1] += d_lon
+    return dp_dloc, dpd_dloc
+
+
+class StationGeometry:
+    """The station-vehicle geometry of M rows (one station, its true location, the
+    vehicle's states at the rows' times): what every observable of that station at
+    those rows shares. Line of sight and partial maps are formed on first use, per
+    frame (topocentric or inertial). :func:`observe` takes it (``geometry``) to
+    compute several observables of a station without repeating it."""
+
+    def __init__(self, t_s, x_li, site: Site, frame: LaunchFrame, loc_err_m=None, ecef_R_li=None,
+                 gmst0_rad: float = 0.0):
+        t, x = _times_and_states(t_s, x_li)
+        self.t, self.gmst0_rad = t, gmst0_rad
+        self.ecef_R_li, self.r_e, self.v_e = _vehicle_ecef(t, x, frame, ecef_R_li)
+        self.lat_t, self.lon_t, self.h_t, self.m_rad, self.n_rad = _true_site(site, loc_err_m, t.size)
+        r_s = geodetic_to_ecef(self.lat_t, self.lon_t, self.h_t)               # (M,3)
+        self.a_enu = enu_R_ecef(self.lat_t, self.lon_t)                        # (M,3,3)
+        self.d_e = self.r_e - r_s
+        self._memo = {}
+
+    def _get(self, what: str, base: str):
+        key = (what, base in _INERTIAL_BASES)
+        if key not in self._memo:
+            if what == "sight":
+                val = _line_of_sight(base, self.t, self.gmst0_rad, self.a_enu, self.d_e, self.v_e)
+            elif what == "state":
+                val = _state_maps(base, self.sight(base)[0], self.ecef_R_li)
+            else:
+                obs_R_ecef, p, pd = self.sight(base)
+                val = _location_maps(base, self.lat_t, self.h_t, self.m_rad, self.n_rad, self.a_enu,
+                                     obs_R_ecef, p, pd)
+            self._memo[key] = val
+        return self._memo[key]
+
+    def sight(self, base: str):
+        """(obs_R_ecef, p, p_dot) of :func:`_line_of_sight` for observables of ``base``."""
+        return self._get("sight", base)
+
+    def state_maps(self, base: str):
+        return self._get("state", base)
+
+    def location_maps(self, base: str):
+        return self._get("location", base)
+
+
+def _location_partials(maps, dy_dp, dy_dpd):
+    """G = d y / d (north, east, up) location errors (M, 3) (``maps``: :func:`_location_maps`)."""
+    dp_dloc, dpd_dloc = maps
     return np.einsum("mi,mij->mj", dy_dp, dp_dloc) + np.einsum("mi,mij->mj", dy_dpd, dpd_dloc)
 
 
 def observe(kind: str, t_s, x_li, site: Site, frame: LaunchFrame, loc_err_m=None,
             bias=None, clock_s=None, accel_li_m_s2=None, gmst0_rad: float = 0.0,
-            jacobians: bool = True, ecef_R_li=None) -> Observation:
+            jacobians: bool = True, ecef_R_li=None, geometry: StationGeometry | None = None
+            ) -> Observation:
     """Model value and partials of observations of ``kind`` from one station.
 
     Parameters
@@ -347,20 +404,21 @@ def observe(kind: str, t_s, x_li, site: Site, frame: LaunchFrame, loc_err_m=None
         Right ascension of the Greenwich meridian at liftoff.
     ecef_R_li : array_like, shape (M, 3, 3), optional
         The rotation li -> ECEF at ``t_s``, if known.
+    geometry : StationGeometry, optional
+        The geometry of these rows (the same ``t_s``, ``x_li``, ``site``,
+        ``loc_err_m``, ``ecef_R_li`` and ``gmst0_rad``), shared by several
+        observables of the station; given, it replaces those arguments.
     """
     if kind in FIX_KINDS:
         return observe_fix(kind, t_s, x_li, frame, bias, clock_s, accel_li_m_s2, jacobians, ecef_R_li)
     if kind not in KINDS:
         raise ValueError(f"unknown observable {kind!r}; choose one of {', '.join((*KINDS, *FIX_KINDS))}")
     _, base, is_rate = KINDS[kind]
-    t, x = _times_and_states(t_s, x_li)
-    m = t.size
-    ecef_R_li, r_e, v_e = _vehicle_ecef(t, x, frame, ecef_R_li)
-    lat_t, lon_t, h_t, m_rad, n_rad = _true_site(site, loc_err_m, m)
-    r_s = geodetic_to_ecef(lat_t, lon_t, h_t)                 # (M,3)
-    a_enu = enu_R_ecef(lat_t, lon_t)                           # (M,3,3)
-    d_e = r_e - r_s
-    obs_R_ecef, p, pd = _line_of_sight(base, t, gmst0_rad, a_enu, d_e, v_e)
+    geo = (geometry if geometry is not None
+           else StationGeometry(t_s, x_li, site, frame, loc_err_m, ecef_R_li, gmst0_rad))
+    m = geo.t.size
+    ecef_R_li, r_e, v_e, d_e = geo.ecef_R_li, geo.r_e, geo.v_e, geo.d_e
+    obs_R_ecef, p, pd = geo.sight(base)
     val, grad, hess = _BASE[base](p)
     hess_pd = np.einsum("mij,mj->mi", hess, pd)
     if is_rate:
@@ -391,8 +449,8 @@ def observe(kind: str, t_s, x_li, site: Site, frame: LaunchFrame, loc_err_m=None
         y = np.mod(y, 2.0 * np.pi)
     if not jacobians:
         return Observation(y=y, h=None, g_loc=None, g_clock=ydot)
-    hmat = _state_partials(base, obs_R_ecef, ecef_R_li, dy_dp, dy_dpd)
-    g_loc = _location_partials(base, lat_t, h_t, m_rad, n_rad, a_enu, obs_R_ecef, p, pd, dy_dp, dy_dpd)
+    hmat = _state_partials(geo.state_maps(base), dy_dp, dy_dpd)
+    g_loc = _location_partials(geo.location_maps(base), dy_dp, dy_dpd)
     return Observation(y=y, h=hmat, g_loc=g_loc, g_clock=ydot)
 
 
