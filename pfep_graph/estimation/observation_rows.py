@@ -160,12 +160,13 @@ def radar_model(flight, x, b, ng, sig, trk_index, obs_epoch, frame, jacobians: b
         rate = KINDS[kind][2] and clock is not None     # a rate's clock term needs the acceleration
         t_sel = flight.radar_t_s[sel]
         if shared[0] != st or not np.array_equal(shared[1], t_sel):   # its observables at the
-            shared = (st, t_sel, StationGeometry(t_sel, x[obs_epoch[sel]], site, frame,  # same times
-                                                 loc_err_m=loc, ecef_R_li=groups.rot[sel]))
-        ob = observe(kind, flight.radar_t_s[sel], x[obs_epoch[sel]], site, frame, loc_err_m=loc,
+            x_sel = x[obs_epoch[sel]]                                   # same times share it
+            shared = (st, t_sel, StationGeometry(t_sel, x_sel, site, frame, loc_err_m=loc,
+                                                 ecef_R_li=groups.rot[sel]))
+        ob = observe(kind, t_sel, x_sel, site, frame, loc_err_m=loc,
                      bias=value(100 * st + KINDS[kind][0]), clock_s=None if rate else clock,
-                     jacobians=jacobians, ecef_R_li=groups.rot[sel], geometry=shared[2],
-                     accel_li_m_s2=accel_li(flight, x[obs_epoch[sel]], sel) if rate else None)
+                     jacobians=jacobians, geometry=shared[2],
+                     accel_li_m_s2=accel_li(flight, x_sel, sel) if rate else None)
         if rate:          # y + y_dot dt; partials at dt = 0 (dt's own terms are second order)
             ob.y = ob.y + ob.g_clock * clock
         r = ob.y - flight.radar_value[sel]

@@ -176,6 +176,7 @@ class _Fit:
     reasons: tuple = ()      # why each parameter is in the model
     left_out: tuple = ()     # parameters the data call for, held at zero (no prior sigma)
     stages: dict = field(default_factory=dict, compare=False)   # propagate_spans' stage_cache
+    memo: dict = field(default_factory=dict, compare=False)     # the used rows' kinds (a tuple)
 
 
 @dataclass
@@ -255,12 +256,15 @@ def _solve_step(fit: _Fit, x, b, lin, used, weight):
     flight = fit.flight
     tel = flight.telemetry
     dyn_res, phi, phi_u, q, resid, h_rows, g_idx, g_val = lin
-    sel = np.nonzero(used)[0]
+    sel = slice(None) if used.all() else np.nonzero(used)[0]      # every row used: no copies
+    key = used.tobytes()
+    if fit.memo.get("obs_kind", (None,))[0] != key:                 # the kinds' tuple, once per edit
+        fit.memo["obs_kind"] = (key, tuple(flight.radar_kind[sel]))
     ls = LinearSystem(
         case=fit.case, t_epoch=tel.t_s[fit.ep], epoch_sample=fit.ep, x_nom=x, params=fit.params, phi=phi,
         phi_u=phi_u, q=q, p0_x=fit.p0_x, obs_t=flight.radar_t_s[sel],
         obs_epoch=fit.obs_epoch[sel], obs_station=flight.radar_station[sel],
-        obs_kind=tuple(flight.radar_kind[sel]), obs_code=fit.own_code[sel], obs_h=h_rows[sel],
+        obs_kind=fit.memo["obs_kind"][1], obs_code=fit.own_code[sel], obs_h=h_rows[sel],
         obs_g_idx=g_idx[sel], obs_g_val=g_val[sel],
         obs_r=(flight.radar_sigma[sel] ** 2) / weight[sel], coef_scale=fit.coef)
     layout = graph.KeyLayout(ls, per_station=False)

@@ -29,12 +29,11 @@ CLOCK_TYPE = 10
 def observed_channels(flight) -> dict:
     """Station -> {observable: number of measurements} of a flight's radar data."""
     out: dict = {}
-    st = np.asarray(flight.radar_station)
-    kind = np.asarray(flight.radar_kind)
-    for s in np.unique(st):
-        at = st == s
-        ks, n = np.unique(kind[at], return_counts=True)
-        out[int(s)] = {str(k): int(c) for k, c in zip(ks, n)}
+    stations, s_inv = np.unique(np.asarray(flight.radar_station), return_inverse=True)
+    kinds, k_inv = np.unique(np.asarray(flight.radar_kind), return_inverse=True)
+    codes, n = np.unique(s_inv.reshape(-1) * kinds.size + k_inv.reshape(-1), return_counts=True)
+    for c, cnt in zip(codes.tolist(), n.tolist()):          # station order, then observable order
+        out.setdefault(int(stations[c // kinds.size]), {})[str(kinds[c % kinds.size])] = int(cnt)
     return out
 
 

@@ -132,10 +132,10 @@ def condensed_transition(cs: ChainSystem) -> np.ndarray:
     inc = np.zeros((k_ep - 1, 6, 7 + ng))
     inc[:, :, 6:6 + ng] = cs.gu
     inc[:, :, -1] = cs.c
-    phi = cs.phi
-    for k in range(k_ep - 1):
-        np.matmul(phi[k], m[k], out=m[k + 1])
-        m[k + 1] += inc[k]
+    ms, mm = list(m), np.matmul                 # views: no indexing in the loop
+    for k, (ph, ic) in enumerate(zip(cs.phi, inc)):
+        mm(ph, ms[k], out=ms[k + 1])
+        ms[k + 1] += ic
     return m
 
 
