@@ -19,6 +19,7 @@ from ..physics.observables import (
     FIX_KINDS,
     KINDS,
     Site,
+    StationGeometry,
     observe,
     observe_fix,
     wrap_angle,
@@ -42,9 +43,10 @@ def channel_kinds(flight: Flight) -> np.ndarray:
 
 def own_codes(flight: Flight) -> np.ndarray:
     """Measurement-bias code of every row (the x-axis bias of a GNSS fix's rows)."""
-    et = np.array([FIX_BIAS_TYPES[k][0] if k in FIX_KINDS else KINDS[k][0] for k in flight.radar_kind],
+    kinds, inv = np.unique(np.asarray(flight.radar_kind), return_inverse=True)
+    et = np.array([FIX_BIAS_TYPES[k][0] if k in FIX_KINDS else KINDS[k][0] for k in kinds.tolist()],
                   dtype=int)
-    return flight.radar_station * 100 + et
+    return flight.radar_station * 100 + et[inv.reshape(-1)]
 
 
 def velocity_quantisation(flight: Flight) -> Flight:
@@ -118,11 +120,13 @@ class RadarGroups:
     def __init__(self, flight, frame):
         self.rot = np.swapaxes(frame.li_R_ecef(flight.radar_t_s), -1, -2)
         self.w = flight.radar_w           # whitening rows of GNSS fix rows (None: no fix)
-        self.groups = []
-        for num in np.unique(flight.radar_station):
-            at = flight.radar_station == num
-            for kind in np.unique(flight.radar_kind[at]):
-                self.groups.append((int(num), str(kind), np.nonzero(at & (flight.radar_kind == kind))[0]))
+        kinds, k_inv = np.unique(np.asarray(flight.radar_kind), return_inverse=True)
+        stations, s_inv = np.unique(flight.radar_station, return_inverse=True)
+        code = s_inv.reshape(-1) * kinds.size + k_inv.reshape(-1)    # station, then observable order
+        order = np.argsort(code, kind="stable")
+        codes, start = np.unique(code[order], return_index=True)
+        self.groups = [(int(stations[c // kinds.size]), str(kinds[c % kinds.size]), order[a:b])
+                       for c, a, b in zip(codes.tolist(), start, list(start[1:]) + [order.size])]
 
 
 def radar_model(flight, x, b, ng, sig, trk_index, obs_epoch, frame, jacobians: bool,
@@ -144,6 +148,7 @@ def radar_model(flight, x, b, ng, sig, trk_index, obs_epoch, frame, jacobians: b
     def value(code):          # a tracking parameter's current value (SI), 0 if not in the case
         return b[ng + trk_index[code]] * sig[ng + trk_index[code]] if code in trk_index else 0.0
 
+    shared = (None, None, None)           # (station, times, StationGeometry) of the last group
     for st, kind, sel in groups.groups:
         if kind in FIX_KINDS:
             fix_model(flight, x, value, kind, st, sel, obs_epoch, frame, groups, trk_index, resid,
@@ -153,10 +158,15 @@ def radar_model(flight, x, b, ng, sig, trk_index, obs_epoch, frame, jacobians: b
         loc = np.array([value(100 * st + lt) for lt in (7, 8, 9)])
         clock = value(100 * st + 10) if 100 * st + 10 in trk_index else None
         rate = KINDS[kind][2] and clock is not None     # a rate's clock term needs the acceleration
-        ob = observe(kind, flight.radar_t_s[sel], x[obs_epoch[sel]], site, frame, loc_err_m=loc,
+        t_sel = flight.radar_t_s[sel]
+        if shared[0] != st or not np.array_equal(shared[1], t_sel):   # its observables at the
+            x_sel = x[obs_epoch[sel]]                                   # same times share it
+            shared = (st, t_sel, StationGeometry(t_sel, x_sel, site, frame, loc_err_m=loc,
+                                                 ecef_R_li=groups.rot[sel]))
+        ob = observe(kind, t_sel, x_sel, site, frame, loc_err_m=loc,
                      bias=value(100 * st + KINDS[kind][0]), clock_s=None if rate else clock,
-                     jacobians=jacobians, ecef_R_li=groups.rot[sel],
-                     accel_li_m_s2=accel_li(flight, x[obs_epoch[sel]], sel) if rate else None)
+                     jacobians=jacobians, geometry=shared[2],
+                     accel_li_m_s2=accel_li(flight, x_sel, sel) if rate else None)
         if rate:          # y + y_dot dt; partials at dt = 0 (dt's own terms are second order)
             ob.y = ob.y + ob.g_clock * clock
         r = ob.y - flight.radar_value[sel]

@@ -176,6 +176,7 @@ class _Fit:
     reasons: tuple = ()      # why each parameter is in the model
     left_out: tuple = ()     # parameters the data call for, held at zero (no prior sigma)
     stages: dict = field(default_factory=dict, compare=False)   # propagate_spans' stage_cache
+    memo: dict = field(default_factory=dict, compare=False)     # the used rows' kinds (a tuple)
 
 
 @dataclass
@@ -222,8 +223,7 @@ def _setup(flight: Flight, case: Case, grid_s: float, extra=(), receivers=()) ->
         g_scale = float(case.g_sensitive_scale)
     coef = coefficient_scale(case, g_scale)
     ep, obs_sample = _epochs(flight, grid_s)
-    ep_index = {int(k): j for j, k in enumerate(ep)}
-    obs_epoch = np.array([ep_index[int(k)] for k in obs_sample])
+    obs_epoch = np.searchsorted(ep, obs_sample)          # every radar sample is an epoch
     # the state at liftoff is known: the pad, turning with the Earth
     r0 = flight.frame.r_pad_li_m
     x0 = np.hstack([r0, np.cross(flight.frame.omega_li_rad_s, r0)])
@@ -256,12 +256,15 @@ def _solve_step(fit: _Fit, x, b, lin, used, weight):
     flight = fit.flight
     tel = flight.telemetry
     dyn_res, phi, phi_u, q, resid, h_rows, g_idx, g_val = lin
-    sel = np.nonzero(used)[0]
+    sel = slice(None) if used.all() else np.nonzero(used)[0]      # every row used: no copies
+    key = used.tobytes()
+    if fit.memo.get("obs_kind", (None,))[0] != key:                 # the kinds' tuple, once per edit
+        fit.memo["obs_kind"] = (key, tuple(flight.radar_kind[sel]))
     ls = LinearSystem(
         case=fit.case, t_epoch=tel.t_s[fit.ep], epoch_sample=fit.ep, x_nom=x, params=fit.params, phi=phi,
         phi_u=phi_u, q=q, p0_x=fit.p0_x, obs_t=flight.radar_t_s[sel],
         obs_epoch=fit.obs_epoch[sel], obs_station=flight.radar_station[sel],
-        obs_kind=tuple(flight.radar_kind[sel]), obs_code=fit.own_code[sel], obs_h=h_rows[sel],
+        obs_kind=fit.memo["obs_kind"][1], obs_code=fit.own_code[sel], obs_h=h_rows[sel],
         obs_g_idx=g_idx[sel], obs_g_val=g_val[sel],
         obs_r=(flight.radar_sigma[sel] ** 2) / weight[sel], coef_scale=fit.coef)
     layout = graph.KeyLayout(ls, per_station=False)
@@ -426,7 +429,7 @@ def candidate_reductions(fit: _Fit, st: _FitState, stations) -> tuple:
 
 
 def _channel_moments(st: _FitState, chans) -> dict | None:
-    """Null moments of each channel's fitted residuals (adequacy.fitted_moments)
+    """Null moments of each channel's fitted residuals (adequacy.fitted_moments_from_rows)
     from the final elimination: Q = J R^-1 with J the condensed, whitened rows
     of the used measurements on z = (x_0 if free, estimated biases). None for
     noisy dynamics (the states are not functions of z)."""
@@ -442,11 +445,12 @@ def _channel_moments(st: _FitState, chans) -> dict | None:
     n_obs = cs.obs_epoch.size
     n_z = bn.r_zz.shape[0]
     jac = stack[stack.shape[0] - n_obs:, :n_z]                 # [x_0 | B estimated first]
-    q = solve_triangular(bn.r_zz, jac.T, trans="T", check_finite=False).T
     used = np.nonzero(st.used)[0]
     row_of = np.empty(st.used.size, dtype=int)                  # flight index -> condensed row
     row_of[used[np.argsort(st.ls.obs_epoch, kind="stable")]] = np.arange(n_obs)
-    return {key: adequacy.fitted_moments(q[row_of[idx]]) for key, _, idx in chans}
+    rinv = solve_triangular(bn.r_zz, np.eye(n_z), check_finite=False)
+    p = rinv @ rinv.T
+    return {key: adequacy.fitted_moments_from_rows(jac[row_of[idx]], bn.r_zz, p) for key, _, idx in chans}
 
 
 def _assess(fit: _Fit, st: _FitState, rec: Reconstruction, alpha: float) -> dict:
