@@ -71,12 +71,15 @@ def test_compiled_equals_python_loop(nom, name, monkeypatch):
     assert np.max(np.abs(fast.sigma[ok] - res.sigma[ok]) / res.sigma[ok]) < 1e-9
 
 
-def _call(k, ut, h, g, tr, gcol, nl, k0, bounds, n, n_ep, w=None, px=None, va=None, vp=None):
+def _call(k, ut, h, g, tr, bpos, nl, k0, bounds, n, n_ep, w=None, px=None, va=None, vp=None,
+          slots=None):
+    """potter_epochs with slot j of every row on B-space column j (g: the slot values)."""
+    slots = np.tile(np.arange(g.shape[1], dtype=np.int64), (g.shape[0], 1)) if slots is None else slots
     w = np.zeros((0, n - nl)) if w is None else w
     px = np.zeros((n_ep, 6, 6)) if px is None else px
     va = np.zeros((n_ep, n)) if va is None else va
     vp = np.zeros((n_ep, w.shape[0])) if vp is None else vp
-    return k.potter_epochs(ut, h, g, tr, 6, gcol, nl, k0, bounds, w, px, va, vp, n, n_ep)
+    return k.potter_epochs(ut, h, slots, g, tr, 6, bpos, nl, k0, bounds, w, px, va, vp, n, n_ep)
 
 
 @pytest.mark.skipif(not filtered_potter.compiled(), reason="the compiled loop is not built")
@@ -88,21 +91,23 @@ def test_kernel_refuses_bad_arguments():
     h = np.ones((m, 6))
     g = np.ones((m, 2))
     tr = np.zeros((k_ep, 6, 9))
-    gcol = np.array([0, 1, -1], dtype=np.int64)
+    bpos = np.array([0, 1], dtype=np.int64)
     bounds = np.array([0, m], dtype=np.int64)
-    assert _call(k, ut, h, g, tr, gcol, 2, 0, bounds, n, 1) == -1      # a good call
+    assert _call(k, ut, h, g, tr, bpos, 2, 0, bounds, n, 1) == -1      # a good call
     with pytest.raises(ValueError, match="ut"):
-        _call(k, np.eye(n, dtype=np.float32), h, g, tr, gcol, 2, 0, bounds, n, 1)
-    with pytest.raises(ValueError, match="gcol"):
-        _call(k, ut, h, g, tr, gcol.astype(np.int32), 2, 0, bounds, n, 1)
+        _call(k, np.eye(n, dtype=np.float32), h, g, tr, bpos, 2, 0, bounds, n, 1)
+    with pytest.raises(ValueError, match="bpos"):
+        _call(k, ut, h, g, tr, bpos.astype(np.int32), 2, 0, bounds, n, 1)
     with pytest.raises(ValueError, match="bounds"):
-        _call(k, ut, h, g, tr, gcol, 2, 0, np.array([0, m + 5]), n, 1)
+        _call(k, ut, h, g, tr, bpos, 2, 0, np.array([0, m + 5]), n, 1)
     with pytest.raises(ValueError, match="shapes"):
-        _call(k, ut, h, g, tr, gcol, 2, 1, np.array([0, m, m]), n, 2)
+        _call(k, ut, h, g, tr, bpos, 2, 1, np.array([0, m, m]), n, 2)
     with pytest.raises(ValueError, match="va"):
-        _call(k, ut, h, g, tr, gcol, 2, 0, bounds, n, 1, va=np.zeros((1, n + 1)))
-    with pytest.raises(ValueError, match="obs_g"):
-        _call(k, ut, h, np.ones((m, 4))[:, ::2], tr, gcol, 2, 0, bounds, n, 1)
+        _call(k, ut, h, g, tr, bpos, 2, 0, bounds, n, 1, va=np.zeros((1, n + 1)))
+    with pytest.raises(ValueError, match="vals"):
+        _call(k, ut, h, np.ones((m, 4))[:, ::2], tr, bpos, 2, 0, bounds, n, 1)
+    with pytest.raises(ValueError, match="slots"):      # a slot beyond B-space
+        _call(k, ut, h, g, tr, bpos, 2, 0, bounds, n, 1, slots=np.array([[0, 7], [0, 1]]))
 
 
 @pytest.mark.skipif(not filtered_potter.compiled(), reason="the compiled loop is not built")
@@ -115,5 +120,5 @@ def test_kernel_reports_an_indefinite_innovation():
     h = np.zeros((2, 6))
     g = np.array([[1.0, 0.0], [np.nan, 0.0]])
     tr = np.zeros((3, 6, 8))
-    gcol = np.array([0, 1], dtype=np.int64)
-    assert _call(k, ut, h, g, tr, gcol, 2, 0, np.array([0, 1, 2]), n, 2) == 1
+    bpos = np.array([0, 1], dtype=np.int64)
+    assert _call(k, ut, h, g, tr, bpos, 2, 0, np.array([0, 1, 2]), n, 2) == 1

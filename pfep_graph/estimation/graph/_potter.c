@@ -71,21 +71,24 @@ static int get_f64(PyObject *obj, Py_buffer *view, int flags, Py_ssize_t len, co
     return 0;
 }
 
-/* potter_epochs(ut, obs_h, obs_g, trans, c0, gcol, nl, k0, bounds, w, px, va, vp, n, n_ep)
+/* potter_epochs(ut, obs_h, slots, vals, trans, c0, bpos, nl, k0, bounds, w, px, va, vp, n, n_ep)
  * -> -1, or the index of the epoch whose innovation covariance is not positive definite.
  *
  * Epoch k's rows on the n active columns of z are formed here, as
- * chain.condensed_rows forms them: row r = obs_g[r, gcol[c]] on every active
- * column c with gcol[c] >= 0, plus, on the last ng = n - nl columns (z_G, the
- * columns L_k touches), h_r L_k with h_r = obs_h[r] and L_k = trans[k, :, c0:c0 + ng].
+ * chain.condensed_rows forms them: the bias part of row r from its slots (the value
+ * vals[r, s] added on active column bpos[slots[r, s]], slot by slot: ChainSystem.obs_g's
+ * order), plus, on the last ng = n - nl columns (z_G, the columns L_k touches), h_r L_k
+ * with h_r = obs_h[r] and L_k = trans[k, :, c0:c0 + ng].
  * After each epoch's update the read-out of U (U U^T = P over the active columns):
  * P_x = (L_k U_G)(L_k U_G)^T (dsyrk, mirrored: exactly symmetric), the active variances
  * diag(U U^T) and the parked blocks' diag((W U_G)(W U_G)^T), every one a sum of squares.
  *
  * ut: (n, n) float64, Fortran order: U^T, updated in place (U after the last epoch).
- * obs_h: (M, 6), obs_g: (M, n_b) float64, C order: the whitened observation rows.
+ * obs_h: (M, 6) float64, slots: (M, s) int64 (B-space column, -1: none), vals: (M, s)
+ *        float64, C order: the whitened observation rows.
  * trans: (K, 6, W) float64, C order: the condensed transition M_k.
- * gcol: (n,) int64; nl: local columns first; k0: the epoch of the first epoch here.
+ * bpos: (n_b,) int64: the active column of each B-space column (-1: not active);
+ * nl: local columns first; k0: the epoch of the first epoch here.
  * bounds: (E + 1,) int64: epoch k0 + e's rows are obs rows bounds[e]:bounds[e + 1].
  * w: (np, ng) float64, C order: the parked blocks' W (np may be 0).
  * px: (E, 6, 6), va: (E, n), vp: (E, np) float64, C order: written.
@@ -106,7 +109,7 @@ static int get_i64(PyObject *obj, Py_buffer *view, Py_ssize_t len, const char *w
     return 0;
 }
 
-#define N_BUF 10
+#define N_BUF 11
 
 static void release(Py_buffer *views, int n_views)
 {
@@ -116,10 +119,10 @@ static void release(Py_buffer *views, int n_views)
 
 static PyObject *potter_epochs(PyObject *self, PyObject *args)
 {
-    PyObject *o_ut, *o_h, *o_g, *o_m, *o_gc, *o_b, *o_w, *o_px, *o_va, *o_vp;
+    PyObject *o_ut, *o_h, *o_sl, *o_g, *o_m, *o_gc, *o_b, *o_w, *o_px, *o_va, *o_vp;
     Py_ssize_t c0, nl, k0, n, n_ep;
-    if (!PyArg_ParseTuple(args, "OOOOnOnnOOOOOnn", &o_ut, &o_h, &o_g, &o_m, &c0, &o_gc, &nl, &k0, &o_b,
-                          &o_w, &o_px, &o_va, &o_vp, &n, &n_ep))
+    if (!PyArg_ParseTuple(args, "OOOOOnOnnOOOOOnn", &o_ut, &o_h, &o_sl, &o_g, &o_m, &c0, &o_gc, &nl, &k0,
+                          &o_b, &o_w, &o_px, &o_va, &o_vp, &n, &n_ep))
         return NULL;
     if (n <= 0 || n_ep < 0 || n > 100000 || nl < 0 || nl > n || k0 < 0 || c0 < 0) {
         PyErr_SetString(PyExc_ValueError, "potter_epochs: bad sizes");
@@ -131,7 +134,7 @@ static PyObject *potter_epochs(PyObject *self, PyObject *args)
         goto fail;
     got = 1;
     PyObject *o2[4] = {o_h, o_g, o_m, o_w};
-    const char *names[4] = {"obs_h", "obs_g", "trans", "w"};
+    const char *names[4] = {"obs_h", "vals", "trans", "w"};
     for (int i = 0; i < 4; i++) {
         if (PyObject_GetBuffer(o2[i], &bufs[1 + i], PyBUF_C_CONTIGUOUS | PyBUF_ND | PyBUF_FORMAT) < 0) {
             PyErr_Clear();
@@ -145,13 +148,20 @@ static PyObject *potter_epochs(PyObject *self, PyObject *args)
             goto fail;
         }
     }
-    if (get_i64(o_gc, &bufs[5], n, "gcol") < 0)
+    if (PyObject_GetBuffer(o_gc, &bufs[5], PyBUF_C_CONTIGUOUS | PyBUF_ND | PyBUF_FORMAT) < 0) {
+        PyErr_Clear();
+        PyErr_SetString(PyExc_ValueError, "potter_epochs: bpos must be int64, C order");
         goto fail;
+    }
     got++;
+    if (bufs[5].itemsize != 8 || bufs[5].ndim != 1 || (strcmp(bufs[5].format, "l") && strcmp(bufs[5].format, "q"))) {
+        PyErr_SetString(PyExc_ValueError, "potter_epochs: bpos must be int64, C order");
+        goto fail;
+    }
     if (get_i64(o_b, &bufs[6], n_ep + 1, "bounds") < 0)
         goto fail;
     got++;
-    const Py_ssize_t n_rows = bufs[1].shape[0], n_b = bufs[2].shape[1], k_ep = bufs[3].shape[0],
+    const Py_ssize_t n_rows = bufs[1].shape[0], k_ep = bufs[3].shape[0],
                      width = bufs[3].shape[2], n_p = bufs[4].shape[0];
     int ng = (int)(n - nl), np_ = (int)n_p;
     if (get_f64(o_px, &bufs[7], PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE, n_ep * 36, "px") < 0)
@@ -163,6 +173,10 @@ static PyObject *potter_epochs(PyObject *self, PyObject *args)
     if (get_f64(o_vp, &bufs[9], PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE, n_ep * n_p, "vp") < 0)
         goto fail;
     got++;
+    const Py_ssize_t n_slot = bufs[2].shape[1], n_bb = bufs[5].shape[0];
+    if (get_i64(o_sl, &bufs[10], n_rows * n_slot, "slots") < 0)
+        goto fail;
+    got++;
     if (bufs[1].shape[1] != 6 || bufs[2].shape[0] != n_rows || bufs[3].shape[1] != 6 || c0 + ng > width
         || k0 + n_ep > k_ep || (n_p > 0 && bufs[4].shape[1] != ng)) {
         PyErr_SetString(PyExc_ValueError, "potter_epochs: inconsistent obs_h, obs_g, trans, w shapes");
@@ -170,14 +184,19 @@ static PyObject *potter_epochs(PyObject *self, PyObject *args)
     }
     const double *hb = (const double *)bufs[1].buf, *gb = (const double *)bufs[2].buf,
                  *mb = (const double *)bufs[3].buf, *wb = (const double *)bufs[4].buf;
-    const long long *gcol = (const long long *)bufs[5].buf, *bd = (const long long *)bufs[6].buf;
+    const long long *bpos = (const long long *)bufs[5].buf, *bd = (const long long *)bufs[6].buf,
+                    *slots = (const long long *)bufs[10].buf;
     double *ut = (double *)bufs[0].buf, *px = (double *)bufs[7].buf, *va = (double *)bufs[8].buf,
            *vp = (double *)bufs[9].buf;
     long long m_max = 0;
     int bad = 0;
-    for (Py_ssize_t c = 0; c < n; c++)
-        if (gcol[c] >= n_b)
+    for (Py_ssize_t c = 0; c < n_bb; c++)
+        if (bpos[c] >= n)
             bad = 1;
+    if (n_ep > 0 && bd[0] >= 0 && bd[n_ep] <= n_rows)
+        for (long long i = bd[0] * n_slot; i < bd[n_ep] * n_slot; i++)
+            if (slots[i] >= n_bb)
+                bad = 1;
     for (Py_ssize_t e = 0; e < n_ep; e++) {
         long long m = bd[e + 1] - bd[e];
         if (m < 0 || m > 100000 || bd[e] < 0 || bd[e + 1] > n_rows)
@@ -186,7 +205,7 @@ static PyObject *potter_epochs(PyObject *self, PyObject *args)
             m_max = m;
     }
     if (bad) {
-        PyErr_SetString(PyExc_ValueError, "potter_epochs: bounds or gcol outside the rows");
+        PyErr_SetString(PyExc_ValueError, "potter_epochs: bounds, slots or bpos outside the rows");
         goto fail;
     }
     size_t nwork = (size_t)(3 * n * m_max + 2 * m_max * m_max + 6 * n + n * (n_p > 0 ? n_p : 1));
@@ -206,12 +225,15 @@ static PyObject *potter_epochs(PyObject *self, PyObject *args)
         int m = (int)(bd[e + 1] - bd[e]);
         const double *lke = mb + (k0 + e) * 6 * width + c0;       /* L_k^T (ng, 6), ld W */
         if (m > 0) {
-            /* J^T (n, m), Fortran order: the bias part, then h_r L_k on z_G */
+            /* J^T (n, m), Fortran order: the bias part from the slots, then h_r L_k on z_G */
+            memset(jt, 0, sizeof(double) * (size_t)(n * m));
             for (int r = 0; r < m; r++) {
-                const double *grow = gb + (bd[e] + r) * n_b;
+                const double *grow = gb + (bd[e] + r) * n_slot;
+                const long long *srow = slots + (bd[e] + r) * n_slot;
                 double *dst = jt + (Py_ssize_t)r * n;
-                for (Py_ssize_t c = 0; c < n; c++)
-                    dst[c] = gcol[c] >= 0 ? grow[gcol[c]] : 0.0;
+                for (Py_ssize_t q = 0; q < n_slot; q++)
+                    if (srow[q] >= 0 && bpos[srow[q]] >= 0)
+                        dst[bpos[srow[q]]] += grow[q];
             }
             if (ng > 0)
                 dgemm_p(&cN, &cN, &ng, &m, &six, &one, (double *)lke, &ldm,
@@ -287,7 +309,7 @@ fail:
 
 static PyMethodDef methods[] = {
     {"potter_epochs", potter_epochs, METH_VARARGS,
-     "potter_epochs(ut, obs_h, obs_g, trans, c0, gcol, nl, k0, bounds, w, px, va, vp, n, n_ep) -> "
+     "potter_epochs(ut, obs_h, slots, vals, trans, c0, bpos, nl, k0, bounds, w, px, va, vp, n, n_ep) -> "
      "-1 or the failing epoch: Potter's update of U^T (Fortran order, in place) by each epoch's "
      "rows, and the read-out after each epoch into px, va, vp."},
     {NULL, NULL, 0, NULL}};

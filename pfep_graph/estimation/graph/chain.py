@@ -74,6 +74,10 @@ class ChainSystem:
     n_b) and ``obs_rhs`` (M,); optionally ``obs_slots`` (M, s), the B-space
     columns where a row of ``obs_g`` may be nonzero (-1: none), which the
     filtered history uses to find the blocks of B that no row ties together.
+    ``obs_g`` is given as the dense array, or as its slots (``obs_slots``
+    with the whitened values ``obs_slot_val`` (M, s)), from which it is
+    formed on first use (the compiled filtered history reads the slots and
+    never needs the dense rows).
     """
 
     n_epochs: int
@@ -90,11 +94,24 @@ class ChainSystem:
     prior_rhs: np.ndarray
     obs_epoch: np.ndarray
     obs_h: np.ndarray
-    obs_g: np.ndarray
     obs_rhs: np.ndarray
     labels: tuple = ()           # name of each B-space component (for errors)
     obs_slots: np.ndarray | None = None   # (M, s) B-space column of each row's bias slots (-1: none)
+    obs_slot_val: np.ndarray | None = None   # (M, s) whitened value of each slot
+    dense_g: np.ndarray | None = field(default=None, repr=False)   # obs_g, when given or formed
     cache: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def obs_g(self) -> np.ndarray:
+        """The whitened bias columns of the observations (M, n_b), formed from
+        the slots on first use (the values added slot by slot, in slot order)."""
+        if self.dense_g is None:
+            g = np.zeros((self.obs_slots.shape[0], self.n_b))
+            for slot in range(self.obs_slots.shape[1]):
+                rows = np.nonzero(self.obs_slots[:, slot] >= 0)[0]
+                g[rows, self.obs_slots[rows, slot]] += self.obs_slot_val[rows, slot]
+            self.dense_g = g
+        return self.dense_g
 
     @property
     def noise_free(self) -> bool:

@@ -100,7 +100,7 @@ def _filtered_potter(cs: ChainSystem, outs) -> Filtered:
     ob = 6 if cs.x0_free else 0
     nz = ob + nb
     ng = cs.g_cols.size
-    if compiled():           # the compiled loop forms each epoch's rows: no condensed stack needed
+    if compiled() and cs.obs_slot_val is not None:   # the compiled loop forms the rows: no condensed stack
         got = cs.cache.get("condensed")
         m, rows = (got[0] if got else condensed_transition(cs)), None
     else:

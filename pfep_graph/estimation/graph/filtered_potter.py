@@ -314,7 +314,8 @@ def _potter_segment(jseg, bounds: list, ua, seg: _Segment, i0: int, eyes: list, 
 def _compiled_segment(cs, trans, bounds, ua, seg: _Segment, outs, joint):
     """The epochs of a segment by the compiled loop (``_potter.c``: the calls of
     :func:`_potter_segment`, in the same order, each epoch's rows on the active
-    columns formed from ``cs.obs_h``, ``cs.obs_g`` and ``trans`` as
+    columns formed from ``cs.obs_h``, the bias slots (``cs.obs_slots``,
+    ``cs.obs_slot_val``: the dense ``cs.obs_g`` is never formed) and ``trans`` as
     :func:`.chain.condensed_rows` forms them, and the read-out of
     :meth:`_Segment.read` after each epoch, into the segment's arrays and P_x);
     one call for the segment, or more where a joint is asked for (U then).
@@ -324,18 +325,20 @@ def _compiled_segment(cs, trans, bounds, ua, seg: _Segment, outs, joint):
     k0 = seg.k0
     ob = 6 if cs.x0_free else 0
     ut = np.array(ua.T, order="F")                     # U^T, Fortran order (its own memory)
-    gcol = (seg.cols - ob).astype(np.int64)            # obs_g column of each active column (-1: x_0)
-    gcol[gcol < 0] = -1
+    bpos = np.full(cs.n_b, -1, dtype=np.int64)        # active column of each B-space column
+    on_b = seg.cols >= ob
+    bpos[seg.cols[on_b] - ob] = np.flatnonzero(on_b)
     c0 = 0 if cs.x0_free else 6
     h = np.ascontiguousarray(cs.obs_h, dtype=float)
-    g = np.ascontiguousarray(cs.obs_g, dtype=float)
+    slots = np.ascontiguousarray(cs.obs_slots, dtype=np.int64)
+    vals = np.ascontiguousarray(cs.obs_slot_val, dtype=float)
     m = np.ascontiguousarray(trans, dtype=float)
     w = np.ascontiguousarray(seg.w, dtype=float)
     bnd = np.asarray(bounds, dtype=np.int64)
     cuts = sorted({k - k0 + 1 for k in outs if k0 <= k < k0 + n_ep} | {n_ep})
     i = 0
     for j in cuts:
-        bad = _potter.potter_epochs(ut, h, g, m, c0, gcol, seg.nl, k0 + i, bnd[i:j + 1], w,
+        bad = _potter.potter_epochs(ut, h, slots, vals, m, c0, bpos, seg.nl, k0 + i, bnd[i:j + 1], w,
                                     seg.p_x[k0 + i:k0 + j], seg.va[i:j], seg.vp[i:j], n_a, j - i)
         if bad >= 0:
             raise IllPosedError(f"innovation covariance at epoch {k0 + i + bad} is not positive definite")

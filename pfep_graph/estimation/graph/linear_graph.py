@@ -212,23 +212,24 @@ def _gtsam_graph(ls, layout, dyn_residual, obs_residual, prior_residual, x0_resi
 
 
 def _obs_bias_columns(ls: LinearSystem, layout: KeyLayout, order, sd):
-    """Whitened bias columns of the observations in B-space, (M, n_b), from
-    the sparse slots (one tracking parameter per slot and row), and the
-    B-space column of each slot (M, s; -1: none)."""
+    """The whitened bias part of the observations in B-space as slots (one
+    tracking parameter per slot and row): the B-space column of each slot
+    (M, s; -1: none) and its whitened value (M, s; 0 for none).
+    :attr:`.chain.ChainSystem.obs_g` forms the dense (M, n_b) rows from them."""
     ng = ls.n_guidance
     sig = ls.prior_sigma
-    obs_g = np.zeros((order.size, layout.n_b))
     g_idx = ls.obs_g_idx[order]
-    slots = np.full(g_idx.shape, -1, dtype=int)
+    slots = np.full(g_idx.shape, -1, dtype=np.int64)
+    vals = np.zeros(g_idx.shape)
     if order.size and ls.n_tracking:
-        tcols = np.array([layout.b_index[ng + j] for j in range(ls.n_tracking)], dtype=int)
+        tcols = np.array([layout.b_index[ng + j] for j in range(ls.n_tracking)], dtype=np.int64)
         g_val = ls.obs_g_val[order]
         for slot in range(g_idx.shape[1]):
             rows = np.nonzero(g_idx[:, slot] >= 0)[0]
             j = g_idx[rows, slot]
-            obs_g[rows, tcols[j]] += g_val[rows, slot] * sig[ng + j] / sd[rows]
+            vals[rows, slot] = g_val[rows, slot] * sig[ng + j] / sd[rows]
             slots[rows, slot] = tcols[j]
-    return obs_g, slots
+    return vals, slots
 
 
 def chain_system(ls: LinearSystem, layout: KeyLayout, dyn_residual=None, obs_residual=None,
@@ -257,9 +258,9 @@ def chain_system(ls: LinearSystem, layout: KeyLayout, dyn_residual=None, obs_res
     labels = [None] * layout.n_b
     for i, bi in bidx.items():
         labels[bi] = ls.params[i].label
-    obs_g, slots = _obs_bias_columns(ls, layout, order, sd)
+    vals, slots = _obs_bias_columns(ls, layout, order, sd)
     return ChainSystem(
         n_epochs=k_ep, n_b=layout.n_b, n_be=layout.n_b_est, phi=ls.phi, gu=gu, g_cols=g_cols, c=c,
         wq=wq, b0=b0, w0=w0, prior_sigma=ps, prior_rhs=pr, obs_epoch=ls.obs_epoch[order],
-        obs_h=ls.obs_h[order] / sd[:, None], obs_g=obs_g, obs_rhs=rhs, labels=tuple(labels),
-        obs_slots=slots)
+        obs_h=ls.obs_h[order] / sd[:, None], obs_rhs=rhs, labels=tuple(labels),
+        obs_slots=slots, obs_slot_val=vals)
