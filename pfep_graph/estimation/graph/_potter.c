@@ -179,7 +179,7 @@ static PyObject *potter_epochs(PyObject *self, PyObject *args)
     got++;
     if (bufs[1].shape[1] != 6 || bufs[2].shape[0] != n_rows || bufs[3].shape[1] != 6 || c0 + ng > width
         || k0 + n_ep > k_ep || (n_p > 0 && bufs[4].shape[1] != ng)) {
-        PyErr_SetString(PyExc_ValueError, "potter_epochs: inconsistent obs_h, obs_g, trans, w shapes");
+        PyErr_SetString(PyExc_ValueError, "potter_epochs: inconsistent obs_h, vals, trans, w shapes");
         goto fail;
     }
     const double *hb = (const double *)bufs[1].buf, *gb = (const double *)bufs[2].buf,

@@ -188,8 +188,9 @@ def potter_history(cs, rows, trans, sub, u_g, prior_sigma, outs):
     p_x = np.empty((k_ep, 6, 6))
     var_z = np.empty((k_ep, nz))
     pz = {}
-    m_max = max(int(np.diff(bounds).max()), 1)
-    eyes = [np.eye(m, order="F") for m in range(m_max + 1)]
+    eyes = None
+    if rows is not None:                              # the Python loop's identities, by row count
+        eyes = [np.eye(m, order="F") for m in range(max(int(np.diff(bounds).max()), 1) + 1)]
     cuts = sorted(set(events) | {0, k_ep})
     for k0, k1 in zip(cuts[:-1], cuts[1:]):
         leave, enter = events.get(k0, ([], []))
@@ -204,7 +205,7 @@ def potter_history(cs, rows, trans, sub, u_g, prior_sigma, outs):
             nl = sum(blocks[a].size for a in act)
             ua = _activate(ua, nl, *parked.pop(b))
             act.append(b)
-        seg = _Segment(blocks, act, parked, sub, lk, p_x, nz, (k0, k1))
+        seg = _Segment(blocks, act, parked, sub, lk, p_x, nz, (k0, k1), compiled_loop=rows is None)
         if rows is None:                              # the compiled loop forms the rows itself
             ua = _compiled_segment(cs, trans, bounds[k0:k1 + 1], ua, seg, outs, pz)
             seg.store(var_z, p_x_done=True)
@@ -223,7 +224,7 @@ class _Segment:
     the variances kept in the segment's own order, scattered into z order
     once at the end."""
 
-    def __init__(self, blocks, act, parked, sub, lk, p_x, nz: int, span):
+    def __init__(self, blocks, act, parked, sub, lk, p_x, nz: int, span, compiled_loop: bool):
         k0, k1 = span
         loc = [blocks[b] for b in act]
         self.nl = sum(c.size for c in loc)
@@ -234,7 +235,8 @@ class _Segment:
         self.t = [parked[b][1] for b in pb]
         self.c = np.concatenate([np.einsum("ij,ij->i", t, t) for t in self.t]) if pb else np.zeros(0)
         self.lk, self.p_x, self.k0, self.nz = lk, p_x, k0, nz
-        self.y = np.empty((k1 - k0, 6, self.cols.size)) if _potter is None else None
+        # the compiled loop writes P_x itself; the Python loop reads out y = L_k U_G
+        self.y = None if compiled_loop else np.empty((k1 - k0, 6, self.cols.size))
         self.va = np.empty((k1 - k0, self.cols.size))
         self.vp = np.empty((k1 - k0, self.pcols.size))
 
